@@ -1,0 +1,383 @@
+//! The closed-loop system of eq. (1): `N` vehicles in the true flow `f(·; Ω)`, steered by
+//! the formation controller through the *estimated* flow `f(·; Ω̂)`.
+//!
+//! One evaluation of the closed-loop vector field, for every vehicle `k`:
+//! 1. estimated flow `f̂_k`, Jacobian `Ĵ_k` at `r_k` from `Ω̂` (clipped below unit speed);
+//! 2. estimated inertial velocity `ṙ̂_k = (cos θ_k, sin θ_k) + f̂_k` (eqs. 12-13);
+//! 3. circle centres (26) and course-rate commands `v_k` (eq. 28 or 33) from `r`, `ṙ̂`;
+//! 4. turn rate `u_k` from the derived eq. (16) with `f̂_k`, `Ĵ_k`, clamped to the limit;
+//! 5. truth derivative `(cos θ_k + f_x, sin θ_k + f_y, u_k)` with the true `f(r_k; Ω)`.
+//!
+//! The vector field is integrated with RK4 (default) or Euler at step `dt`; the control is
+//! re-evaluated at every stage (continuous feedback, `Ω̂` held over the step). No step
+//! allocates.
+
+use crate::error::{Error, Result};
+use crate::flow::{FlowModel, Vec2};
+use crate::formation::{FormationControl, check_range};
+use crate::vehicle::{
+    VehicleState, clip_estimated_flow, course_rate_coefficients_with, inertial_velocity,
+    turn_rate_for_course_rate,
+};
+use serde::{Deserialize, Serialize};
+
+/// Numerical integration scheme.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Integrator {
+    /// Classical 4th-order Runge-Kutta (default: error O(dt⁴), keeps the Lyapunov
+    /// functions monotone to ~1e-9 at dt = 0.1).
+    #[default]
+    Rk4,
+    /// Forward Euler, the scheme the paper names for its filter loop (eq. 25).
+    Euler,
+}
+
+/// Integration and actuation settings of the vehicles.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DynamicsConfig {
+    /// Integration step `dt` (time; default 0.1 s, DESIGN.md). Also the measurement
+    /// interval of the filter. Must be finite and > 0.
+    pub dt: f64,
+    /// Integration scheme (default `rk4`).
+    pub integrator: Integrator,
+    /// Turn-rate limit `|u| ≤ u_max` (rad / time; default 5). Commands beyond it are
+    /// saturated and counted. The default does not bind in the paper's Fig. 2 runs
+    /// (largest |u| seen there: see the README) but stops an estimate far from the truth
+    /// from spinning the vehicles arbitrarily fast. Must be finite and > 0.
+    pub turn_rate_limit: f64,
+    /// Largest estimated flow speed the controller uses (length / time; default 0.95).
+    /// Faster estimates (possible anywhere in the prior box, which reaches v_max = 1) are
+    /// scaled down to it and counted: eq. (16) is singular at unit flow speed. Must be in
+    /// (0, 1).
+    pub max_estimated_flow: f64,
+}
+
+impl Default for DynamicsConfig {
+    fn default() -> Self {
+        Self { dt: 0.1, integrator: Integrator::Rk4, turn_rate_limit: 5.0, max_estimated_flow: 0.95 }
+    }
+}
+
+impl DynamicsConfig {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<()> {
+        check_range("dt", self.dt, 0.0, true, "(0, +inf)")?;
+        check_range("turn_rate_limit", self.turn_rate_limit, 0.0, true, "(0, +inf)")?;
+        let m = self.max_estimated_flow;
+        if !(m.is_finite() && m > 0.0 && m < 1.0) {
+            return Err(Error::config("max_estimated_flow", m, "(0, 1)"));
+        }
+        Ok(())
+    }
+}
+
+/// Cumulative event counters of a closed loop.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LoopCounters {
+    /// Integration steps taken.
+    pub steps: u64,
+    /// (vehicle, step) pairs in which the turn rate was saturated at some stage.
+    pub saturated: u64,
+    /// (vehicle, step) pairs in which the estimated flow was clipped at some stage.
+    pub clipped: u64,
+}
+
+/// Per-vehicle working memory of one vector-field evaluation.
+#[derive(Clone, Debug, Default)]
+struct Scratch {
+    pos: Vec<Vec2>,
+    vel: Vec<Vec2>,
+    centres: Vec<Vec2>,
+    commands: Vec<f64>,
+    gains: Vec<f64>,
+    drifts: Vec<f64>,
+    saturated: Vec<bool>,
+    clipped: Vec<bool>,
+}
+
+impl Scratch {
+    fn new(n: usize) -> Self {
+        Self {
+            pos: vec![Vec2::zeros(); n],
+            vel: vec![Vec2::zeros(); n],
+            centres: vec![Vec2::zeros(); n],
+            commands: vec![0.0; n],
+            gains: vec![0.0; n],
+            drifts: vec![0.0; n],
+            saturated: vec![false; n],
+            clipped: vec![false; n],
+        }
+    }
+}
+
+/// The closed loop (1) of `N` vehicles: truth `Ω`, estimate `Ω̂`, formation controller.
+#[derive(Clone, Debug)]
+pub struct ClosedLoop<F: FlowModel> {
+    model: F,
+    truth: Vec<f64>,
+    estimate: Vec<f64>,
+    control: FormationControl,
+    dynamics: DynamicsConfig,
+    states: Vec<VehicleState>,
+    time: f64,
+    counters: LoopCounters,
+    stages: [Vec<VehicleState>; 4],
+    probe: Vec<VehicleState>,
+    scratch: Scratch,
+}
+
+impl<F: FlowModel> ClosedLoop<F> {
+    /// A closed loop from validated parts. `truth` must be a moderate flow of `model`;
+    /// `estimate` any point of the model's domain; `states` one per vehicle, finite.
+    pub fn new(
+        model: F,
+        truth: Vec<f64>,
+        estimate: Vec<f64>,
+        control: FormationControl,
+        dynamics: DynamicsConfig,
+        states: Vec<VehicleState>,
+    ) -> Result<Self> {
+        model.validate(&truth).map_err(|e| e.in_field("flow"))?;
+        model.check_moderate(&truth).map_err(|e| e.in_field("flow"))?;
+        model.validate(&estimate).map_err(|e| e.in_field("estimate"))?;
+        dynamics.validate().map_err(|e| e.in_field("dynamics"))?;
+        let n = states.len();
+        if n == 0 {
+            return Err(Error::config("n_vehicles", 0, "at least 1"));
+        }
+        if control.informed.len() != n {
+            return Err(Error::config(
+                "formation.informed",
+                format!("{} flags", control.informed.len()),
+                format!("one flag per vehicle ({n})"),
+            ));
+        }
+        if let Some(k) = states.iter().position(|s| !s.is_finite()) {
+            return Err(Error::config(
+                format!("start.states[{k}]"),
+                format!("{:?}", states[k]),
+                "finite x, y, theta",
+            ));
+        }
+        let blank = vec![VehicleState::default(); n];
+        Ok(Self {
+            model,
+            truth,
+            estimate,
+            control,
+            dynamics,
+            time: 0.0,
+            counters: LoopCounters::default(),
+            stages: [blank.clone(), blank.clone(), blank.clone(), blank.clone()],
+            probe: blank,
+            scratch: Scratch::new(n),
+            states,
+        })
+    }
+
+    /// The flow model.
+    pub fn model(&self) -> &F {
+        &self.model
+    }
+    /// True parameters `Ω`.
+    pub fn truth(&self) -> &[f64] {
+        &self.truth
+    }
+    /// Parameters `Ω̂` the controller uses.
+    pub fn estimate(&self) -> &[f64] {
+        &self.estimate
+    }
+    /// The formation controller.
+    pub fn control(&self) -> &FormationControl {
+        &self.control
+    }
+    /// Mutable access to the formation controller (to change `χ` between steps).
+    pub fn control_mut(&mut self) -> &mut FormationControl {
+        &mut self.control
+    }
+    /// Integration and actuation settings.
+    pub fn dynamics(&self) -> &DynamicsConfig {
+        &self.dynamics
+    }
+    /// Vehicle states.
+    pub fn states(&self) -> &[VehicleState] {
+        &self.states
+    }
+    /// Number of vehicles `N`.
+    pub fn n_vehicles(&self) -> usize {
+        self.states.len()
+    }
+    /// Simulated time (time units).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    /// Event counters since construction.
+    pub fn counters(&self) -> LoopCounters {
+        self.counters
+    }
+
+    /// Replaces the estimate `Ω̂` used by the controller from the next step on.
+    pub fn set_estimate(&mut self, estimate: &[f64]) -> Result<()> {
+        self.model.validate(estimate).map_err(|e| e.in_field("estimate"))?;
+        self.estimate.copy_from_slice(estimate);
+        Ok(())
+    }
+
+    /// Replaces the true parameters `Ω` from the next step on. Checks the model's domain
+    /// only, not the moderate-flow bound: perturbation analyses (the empirical gramian)
+    /// may step slightly past it, and the truth dynamics stay well defined there.
+    pub fn set_truth(&mut self, truth: &[f64]) -> Result<()> {
+        self.model.validate(truth).map_err(|e| e.in_field("flow"))?;
+        self.truth.copy_from_slice(truth);
+        Ok(())
+    }
+
+    /// Replaces the vehicle states (same `N`) and sets the time.
+    pub fn reset_states(&mut self, states: &[VehicleState], time: f64) -> Result<()> {
+        if states.len() != self.states.len() {
+            return Err(Error::config(
+                "states",
+                format!("{} states", states.len()),
+                format!("{} (one per vehicle)", self.states.len()),
+            ));
+        }
+        self.states.copy_from_slice(states);
+        self.time = time;
+        Ok(())
+    }
+
+    /// Advances the closed loop by one step `dt`.
+    pub fn step(&mut self) {
+        let h = self.dynamics.dt;
+        let n = self.states.len();
+        self.scratch.saturated.iter_mut().for_each(|b| *b = false);
+        self.scratch.clipped.iter_mut().for_each(|b| *b = false);
+        match self.dynamics.integrator {
+            Integrator::Euler => {
+                self.eval_into(0, false);
+                let k1 = &self.stages[0];
+                for (s, d) in self.states.iter_mut().zip(k1) {
+                    *s = s.add_scaled(d, h);
+                }
+            }
+            Integrator::Rk4 => {
+                self.eval_into(0, false);
+                for (stage, frac) in [(1, 0.5), (2, 0.5), (3, 1.0)] {
+                    for k in 0..n {
+                        self.probe[k] = self.states[k].add_scaled(&self.stages[stage - 1][k], frac * h);
+                    }
+                    self.eval_into(stage, true);
+                }
+                let [k1, k2, k3, k4] = &self.stages;
+                for k in 0..n {
+                    let s = &mut self.states[k];
+                    s.x += h / 6.0 * (k1[k].x + 2.0 * k2[k].x + 2.0 * k3[k].x + k4[k].x);
+                    s.y += h / 6.0 * (k1[k].y + 2.0 * k2[k].y + 2.0 * k3[k].y + k4[k].y);
+                    s.theta += h / 6.0 * (k1[k].theta + 2.0 * k2[k].theta + 2.0 * k3[k].theta + k4[k].theta);
+                }
+            }
+        }
+        for s in &mut self.states {
+            s.theta = wrap_angle(s.theta);
+        }
+        self.time += h;
+        self.counters.steps += 1;
+        self.counters.saturated += self.scratch.saturated.iter().filter(|&&b| b).count() as u64;
+        self.counters.clipped += self.scratch.clipped.iter().filter(|&&b| b).count() as u64;
+    }
+
+    /// Evaluates the vector field at `self.states` (or `self.probe` when `at_probe`) into
+    /// `self.stages[stage]`.
+    fn eval_into(&mut self, stage: usize, at_probe: bool) {
+        let Self { model, truth, estimate, control, dynamics, states, stages, probe, scratch, .. } = self;
+        let at = if at_probe { &*probe } else { &*states };
+        closed_loop_field(model, truth, estimate, control, dynamics, at, scratch, &mut stages[stage]);
+    }
+
+    /// Circle centres (26) of all vehicles at the current state, computed like the
+    /// controller does (from the estimated flow), written into `out`.
+    pub fn centres_into(&self, out: &mut [Vec2]) {
+        for (c, s) in out.iter_mut().zip(&self.states) {
+            let mut sample = self.model.sample(&self.estimate, s.position());
+            clip_estimated_flow(&mut sample, self.dynamics.max_estimated_flow);
+            let vel = inertial_velocity(s.theta, sample.velocity);
+            *c = crate::formation::circle_centre(s.position(), vel, self.control.omega0);
+        }
+    }
+
+    /// Circle centres (26) at the current state (allocates; for reporting).
+    pub fn centres(&self) -> Vec<Vec2> {
+        let mut out = vec![Vec2::zeros(); self.states.len()];
+        self.centres_into(&mut out);
+        out
+    }
+
+    /// The controller's Lyapunov function, eq. (29) or (32), at the current state.
+    pub fn lyapunov(&self) -> f64 {
+        self.control.lyapunov(&self.centres())
+    }
+
+    /// The true flow at every vehicle, `α = (f_1, …, f_N)` of eq. (22), written into `out`
+    /// (2N numbers: `f_x,1, f_y,1, f_x,2, …`).
+    pub fn true_flow_into(&self, out: &mut [f64]) {
+        flow_at(&self.model, &self.truth, &self.states, out);
+    }
+}
+
+/// Writes the flow `f(r_k; Ω)` at every vehicle into `out` (2N numbers), eq. (22).
+pub fn flow_at<F: FlowModel + ?Sized>(model: &F, omega: &[f64], states: &[VehicleState], out: &mut [f64]) {
+    for (k, s) in states.iter().enumerate() {
+        let f = model.velocity(omega, s.position());
+        out[2 * k] = f.x;
+        out[2 * k + 1] = f.y;
+    }
+}
+
+/// The closed-loop vector field of eq. (1) at `states` (steps 1-5 of the module docs),
+/// written into `out`; saturation and clip flags are OR-ed into the scratch flags.
+#[allow(clippy::too_many_arguments)]
+fn closed_loop_field<F: FlowModel>(
+    model: &F,
+    truth: &[f64],
+    estimate: &[f64],
+    control: &FormationControl,
+    dynamics: &DynamicsConfig,
+    states: &[VehicleState],
+    scratch: &mut Scratch,
+    out: &mut [VehicleState],
+) {
+    for (k, s) in states.iter().enumerate() {
+        let r = s.position();
+        let mut est = model.sample(estimate, r);
+        scratch.clipped[k] |= clip_estimated_flow(&mut est, dynamics.max_estimated_flow);
+        let vel = inertial_velocity(s.theta, est.velocity);
+        let (gain, drift) = course_rate_coefficients_with(vel, &est.velocity, &est.jacobian);
+        scratch.pos[k] = r;
+        scratch.vel[k] = vel;
+        scratch.gains[k] = gain;
+        scratch.drifts[k] = drift;
+    }
+    control.course_rate_commands(&scratch.pos, &scratch.vel, &mut scratch.centres, &mut scratch.commands);
+    let limit = dynamics.turn_rate_limit;
+    for (k, s) in states.iter().enumerate() {
+        let u = turn_rate_for_course_rate(scratch.commands[k], scratch.gains[k], scratch.drifts[k]);
+        let u = if u.abs() > limit {
+            scratch.saturated[k] = true;
+            limit.copysign(u)
+        } else {
+            u
+        };
+        let f = model.velocity(truth, scratch.pos[k]);
+        let (sn, cs) = s.theta.sin_cos();
+        out[k] = VehicleState { x: cs + f.x, y: sn + f.y, theta: u };
+    }
+}
+
+/// Wraps an angle into `[−π, π)`.
+#[inline]
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    if (-PI..PI).contains(&a) { a } else { (a + PI).rem_euclid(TAU) - PI }
+}

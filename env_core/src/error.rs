@@ -1,0 +1,67 @@
+//! The one error type of `env_core`.
+//!
+//! Every error caused by input names the offending field (as a dotted config path such as
+//! `flow.v_max` or `formation.informed`) and, where there is one, the allowed range, so
+//! bindings can map it to a clear exception without re-wording it.
+
+use std::fmt::Display;
+
+/// Errors of `env_core`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Error {
+    /// A configuration value outside its allowed range, of the wrong length, or not finite.
+    #[error("invalid `{field}` = {value}: allowed {allowed}")]
+    Config {
+        /// Dotted path of the field, e.g. `dynamics.dt`.
+        field: String,
+        /// The rejected value, as written.
+        value: String,
+        /// The allowed range or set, in words or interval notation.
+        allowed: String,
+    },
+    /// A config document that cannot be parsed (syntax, wrong type, unknown key).
+    /// serde's message names the key, e.g. ``unknown field `foo` ``.
+    #[error("cannot parse {format} config: {message}")]
+    Parse {
+        /// `"TOML"` or `"JSON"`.
+        format: &'static str,
+        /// The parser's message, naming the key.
+        message: String,
+    },
+    /// A config file that cannot be read.
+    #[error("cannot read config file `{path}`: {message}")]
+    Io {
+        /// The path given.
+        path: String,
+        /// The operating system's message.
+        message: String,
+    },
+}
+
+impl Error {
+    /// A [`Error::Config`] for `field` holding `value`, with the allowed range `allowed`.
+    pub fn config(field: impl Into<String>, value: impl Display, allowed: impl Into<String>) -> Self {
+        Error::Config { field: field.into(), value: value.to_string(), allowed: allowed.into() }
+    }
+
+    /// Prefixes the field path of a [`Error::Config`] with `parent` (`v_max` → `flow.v_max`).
+    pub fn in_field(self, parent: &str) -> Self {
+        match self {
+            Error::Config { field, value, allowed } => {
+                Error::Config { field: format!("{parent}.{field}"), value, allowed }
+            }
+            other => other,
+        }
+    }
+
+    /// The dotted field path of a [`Error::Config`], if this is one.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            Error::Config { field, .. } => Some(field),
+            _ => None,
+        }
+    }
+}
+
+/// Result alias of `env_core`.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

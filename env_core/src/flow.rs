@@ -1,0 +1,406 @@
+//! Parameterised flowfields (eq. 6) and the Rankine vortex (eqs. 7-8).
+//!
+//! A [`FlowModel`] is a *stateless* description of a family of planar, time-invariant
+//! flowfields `f(r; Ω)` parameterised by a vector `Ω ∈ ℝᴹ`. Parameters are passed as
+//! slices so the same model serves the truth dynamics, the controller's estimate, the
+//! perturbed runs of the empirical gramian (21) and every node of the Bayesian grid (25)
+//! without copies. All lengths and times are in the paper's units: the vehicle's speed
+//! relative to the flow is 1.
+
+use crate::error::Error;
+use nalgebra::{Matrix2, Vector2};
+use serde::{Deserialize, Serialize};
+use std::fmt::Debug;
+
+/// A planar vector (position, velocity or flow), in length units or length per time.
+pub type Vec2 = Vector2<f64>;
+/// A 2 × 2 matrix: the flow's spatial Jacobian `∂f/∂r`, in 1 / time.
+pub type Mat2 = Matrix2<f64>;
+
+/// Name, unit, meaning and admissible range of one flow parameter `Ω_i`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ParamSpec {
+    /// Short name, used in configs and error messages (e.g. `"v_max"`).
+    pub name: &'static str,
+    /// Physical unit in the paper's normalisation.
+    pub unit: &'static str,
+    /// One-line meaning.
+    pub description: &'static str,
+    /// Lower end of the admissible range.
+    pub min: f64,
+    /// Upper end of the admissible range (may be `+∞`).
+    pub max: f64,
+    /// Whether `min` itself is excluded.
+    pub min_open: bool,
+    /// Whether `max` itself is excluded.
+    pub max_open: bool,
+}
+
+impl ParamSpec {
+    /// Whether `value` is finite and inside the admissible range.
+    pub fn contains(&self, value: f64) -> bool {
+        value.is_finite()
+            && (if self.min_open { value > self.min } else { value >= self.min })
+            && (if self.max_open { value < self.max } else { value <= self.max })
+    }
+
+    /// The admissible range in interval notation, e.g. `"[0, 1)"`.
+    pub fn range_text(&self) -> String {
+        format!(
+            "{}{}, {}{}",
+            if self.min_open { "(" } else { "[" },
+            self.min,
+            self.max,
+            if self.max_open { ")" } else { "]" }
+        )
+    }
+}
+
+/// Flow velocity and its spatial Jacobian at one point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FlowSample {
+    /// Flow velocity `f = (f_x, f_y)` (length / time).
+    pub velocity: Vec2,
+    /// Spatial Jacobian `J_f = ∂f/∂r` (1 / time); `ḟ = J_f ṙ`.
+    pub jacobian: Mat2,
+}
+
+/// A family of time-invariant planar flowfields `f(r; Ω)`, eq. (6).
+///
+/// Implementors must be cheap to call: the closed loop evaluates the flow several times per
+/// vehicle per integration step, the filter once per grid node per measurement.
+pub trait FlowModel: Send + Sync + Debug {
+    /// Model name as written in configs (e.g. `"rankine"`).
+    fn name(&self) -> &'static str;
+
+    /// Specification of every parameter, in the order of `Ω`. `M = params().len()`.
+    fn params(&self) -> &'static [ParamSpec];
+
+    /// Number of parameters `M`.
+    fn dim(&self) -> usize {
+        self.params().len()
+    }
+
+    /// Flow velocity `f(r; Ω)`.
+    fn velocity(&self, omega: &[f64], r: Vec2) -> Vec2;
+
+    /// Flow velocity and spatial Jacobian `∂f/∂r` at `r`.
+    fn sample(&self, omega: &[f64], r: Vec2) -> FlowSample;
+
+    /// Supremum of `|f(r; Ω)|` over the plane. The moderate-flow model (Section II-A)
+    /// needs it strictly below the vehicle's unit speed.
+    fn max_speed(&self, omega: &[f64]) -> f64;
+
+    /// Checks that the flow is *moderate*, `sup |f| < 1` (Section II-A): the vehicles
+    /// (unit speed) can always make headway, and eq. (16) stays invertible. Required of
+    /// the true flow; an estimate may violate it (the controller clips it instead).
+    fn check_moderate(&self, omega: &[f64]) -> Result<(), Error> {
+        let speed = self.max_speed(omega);
+        if speed < 1.0 {
+            Ok(())
+        } else {
+            Err(Error::config(
+                "omega",
+                format!("max flow speed {speed}"),
+                "below 1, the vehicle speed (moderate-flow model)",
+            ))
+        }
+    }
+
+    /// Index `a` of an amplitude parameter when the flow is linear in it,
+    /// `f(r; Ω) = Ω_a · g(r; Ω without Ω_a)`; `None` otherwise. The Bayesian filter uses
+    /// it for its exact two-accumulator update (PAPER_NOTES.md, filter section).
+    fn amplitude_index(&self) -> Option<usize> {
+        None
+    }
+
+    /// Checks that `omega` has `M` entries, each finite and inside the domain where the
+    /// model's formula is defined (see [`ParamSpec`]).
+    ///
+    /// The error names the parameter (e.g. `v_max`); callers prefix the config path with
+    /// [`Error::in_field`].
+    fn validate(&self, omega: &[f64]) -> Result<(), Error> {
+        let specs = self.params();
+        if omega.len() != specs.len() {
+            return Err(Error::config(
+                "omega",
+                format!("{} values", omega.len()),
+                format!("exactly {} values for the {} model", specs.len(), self.name()),
+            ));
+        }
+        for (spec, &value) in specs.iter().zip(omega) {
+            if !spec.contains(value) {
+                return Err(Error::config(spec.name, value, spec.range_text()));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The Rankine vortex centred at the origin, eqs. (7)-(8), with `Ω = (r_max, v_max, μ)`.
+///
+/// ```text
+/// f(r) = v_max · h(‖r‖) · t̂(r),   t̂ = (−y, x) / ‖r‖,
+/// h(ρ) = ρ / r_max            for ρ ≤ r_max   (solid-body core)
+/// h(ρ) = (ρ / r_max)^(−μ)     for ρ > r_max   (decaying outer flow)
+/// ```
+///
+/// `f` is continuous at `‖r‖ = r_max` (both branches give `v_max t̂`), its Jacobian jumps
+/// there, and `|f| ≤ v_max` everywhere when `μ ≥ 0`. Inside the core the flow is
+/// `(v_max / r_max)(−y, x)`, smooth through the origin, where it is zero.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RankineVortex;
+
+impl RankineVortex {
+    /// Index of `r_max` in `Ω`.
+    pub const R_MAX: usize = 0;
+    /// Index of `v_max` in `Ω`.
+    pub const V_MAX: usize = 1;
+    /// Index of `μ` in `Ω`.
+    pub const MU: usize = 2;
+
+    const SPECS: [ParamSpec; 3] = [
+        ParamSpec {
+            name: "r_max",
+            unit: "length",
+            description: "radius of maximum flow speed (edge of the solid-body core)",
+            min: 0.0,
+            max: f64::INFINITY,
+            min_open: true,
+            max_open: true,
+        },
+        ParamSpec {
+            name: "v_max",
+            unit: "length / time (vehicle speed = 1)",
+            description: "maximum flow speed, reached at r = r_max (below 1 for the truth: moderate flow)",
+            min: 0.0,
+            max: f64::INFINITY,
+            min_open: false,
+            max_open: true,
+        },
+        ParamSpec {
+            name: "mu",
+            unit: "dimensionless",
+            description: "decay exponent of the outer flow, |f| = v_max (r / r_max)^(-mu)",
+            min: 0.0,
+            max: f64::INFINITY,
+            min_open: false,
+            max_open: true,
+        },
+    ];
+
+    /// Radial profile `h(‖r‖ / r_max, μ)` of eqs. (7)-(8), so that
+    /// `f = v_max · h · t̂`. Used by the filter's amplitude path.
+    #[inline]
+    pub fn profile(r_max: f64, mu: f64, radius: f64) -> f64 {
+        let q = radius / r_max;
+        if q <= 1.0 { q } else { q.powf(-mu) }
+    }
+}
+
+impl FlowModel for RankineVortex {
+    fn name(&self) -> &'static str {
+        "rankine"
+    }
+
+    fn params(&self) -> &'static [ParamSpec] {
+        &Self::SPECS
+    }
+
+    /// Eqs. (7)-(8) in Cartesian form: `f = v_max h(ρ) (−y, x) / ρ`.
+    #[inline]
+    fn velocity(&self, omega: &[f64], r: Vec2) -> Vec2 {
+        let (r_max, v_max, mu) = (omega[0], omega[1], omega[2]);
+        let rad2 = r.x * r.x + r.y * r.y;
+        let scale = if rad2 <= r_max * r_max {
+            // Inside the core: v_max (ρ / r_max) t̂ = (v_max / r_max) (−y, x).
+            v_max / r_max
+        } else {
+            // Outside: v_max (ρ / r_max)^(−μ) / ρ.
+            let rad = rad2.sqrt();
+            v_max * (rad / r_max).powf(-mu) / rad
+        };
+        Vec2::new(-scale * r.y, scale * r.x)
+    }
+
+    /// Velocity of eqs. (7)-(8) and its Jacobian. Inside the core
+    /// `J = (v_max / r_max) [[0, −1], [1, 0]]`; outside, with `a = v_max (ρ / r_max)^(−μ) / ρ`
+    /// and `k = (μ + 1) / ρ²`,
+    /// `J = a [[k x y, −1 + k y²], [1 − k x², −k x y]]`.
+    #[inline]
+    fn sample(&self, omega: &[f64], r: Vec2) -> FlowSample {
+        let (r_max, v_max, mu) = (omega[0], omega[1], omega[2]);
+        let rad2 = r.x * r.x + r.y * r.y;
+        if rad2 <= r_max * r_max {
+            let a = v_max / r_max;
+            FlowSample { velocity: Vec2::new(-a * r.y, a * r.x), jacobian: Mat2::new(0.0, -a, a, 0.0) }
+        } else {
+            let rad = rad2.sqrt();
+            let a = v_max * (rad / r_max).powf(-mu) / rad;
+            let k = (mu + 1.0) / rad2;
+            let (x, y) = (r.x, r.y);
+            FlowSample {
+                velocity: Vec2::new(-a * y, a * x),
+                jacobian: Mat2::new(
+                    a * k * x * y,
+                    a * (k * y * y - 1.0),
+                    a * (1.0 - k * x * x),
+                    -a * k * x * y,
+                ),
+            }
+        }
+    }
+
+    /// `v_max`, reached on the circle `‖r‖ = r_max` (for `μ ≥ 0`).
+    fn max_speed(&self, omega: &[f64]) -> f64 {
+        omega[1]
+    }
+
+    fn check_moderate(&self, omega: &[f64]) -> Result<(), Error> {
+        if omega[1] < 1.0 {
+            Ok(())
+        } else {
+            Err(Error::config(
+                "v_max",
+                omega[1],
+                "[0, 1): the flow must stay slower than the vehicles (moderate-flow model)",
+            ))
+        }
+    }
+
+    /// The Rankine flow is linear in `v_max`.
+    fn amplitude_index(&self) -> Option<usize> {
+        Some(Self::V_MAX)
+    }
+}
+
+/// Any flow model of the crate, dispatched statically (one `match` per call, inlined).
+/// Configs build this; new models are added as variants.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AnyFlow {
+    /// The Rankine vortex, eqs. (7)-(8).
+    Rankine(RankineVortex),
+}
+
+macro_rules! dispatch {
+    ($self:ident, $m:ident => $e:expr) => {
+        match $self {
+            AnyFlow::Rankine($m) => $e,
+        }
+    };
+}
+
+impl FlowModel for AnyFlow {
+    fn name(&self) -> &'static str {
+        dispatch!(self, m => m.name())
+    }
+    fn params(&self) -> &'static [ParamSpec] {
+        dispatch!(self, m => m.params())
+    }
+    #[inline]
+    fn velocity(&self, omega: &[f64], r: Vec2) -> Vec2 {
+        dispatch!(self, m => m.velocity(omega, r))
+    }
+    #[inline]
+    fn sample(&self, omega: &[f64], r: Vec2) -> FlowSample {
+        dispatch!(self, m => m.sample(omega, r))
+    }
+    fn max_speed(&self, omega: &[f64]) -> f64 {
+        dispatch!(self, m => m.max_speed(omega))
+    }
+    fn check_moderate(&self, omega: &[f64]) -> Result<(), Error> {
+        dispatch!(self, m => m.check_moderate(omega))
+    }
+    fn amplitude_index(&self) -> Option<usize> {
+        dispatch!(self, m => m.amplitude_index())
+    }
+}
+
+/// Parameters `Ω = (r_max, v_max, μ)` of the Rankine vortex, as written in configs.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RankineParams {
+    /// Radius of maximum flow speed (length; must be > 0).
+    pub r_max: f64,
+    /// Maximum flow speed (length / time; the truth must be in [0, 1)).
+    pub v_max: f64,
+    /// Decay exponent of the outer flow (dimensionless; must be ≥ 0).
+    pub mu: f64,
+}
+
+/// A flow model and its parameters, as written in configs:
+/// `{ model = "rankine", r_max = 30, v_max = 0.5, mu = 0.8 }`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "model", rename_all = "snake_case")]
+pub enum FlowConfig {
+    /// The Rankine vortex, eqs. (7)-(8).
+    Rankine(RankineParams),
+}
+
+impl Default for FlowConfig {
+    /// The truth of the paper's Section IV mission: `Ω = (30, 0.5, 0.8)`.
+    fn default() -> Self {
+        FlowConfig::Rankine(RankineParams { r_max: 30.0, v_max: 0.5, mu: 0.8 })
+    }
+}
+
+impl FlowConfig {
+    /// The Rankine vortex with `Ω = (r_max, v_max, μ)`.
+    pub fn rankine(r_max: f64, v_max: f64, mu: f64) -> Self {
+        FlowConfig::Rankine(RankineParams { r_max, v_max, mu })
+    }
+
+    /// The model.
+    pub fn model(&self) -> AnyFlow {
+        match self {
+            FlowConfig::Rankine(_) => AnyFlow::Rankine(RankineVortex),
+        }
+    }
+
+    /// The parameter vector `Ω`, in the order of [`FlowModel::params`].
+    pub fn omega(&self) -> Vec<f64> {
+        match self {
+            FlowConfig::Rankine(p) => vec![p.r_max, p.v_max, p.mu],
+        }
+    }
+
+    /// Checks every parameter against the model's domain and, for a true flow
+    /// (`truth = true`), the moderate-flow condition.
+    pub fn validate(&self, truth: bool) -> Result<(), Error> {
+        let (model, omega) = (self.model(), self.omega());
+        model.validate(&omega)?;
+        if truth {
+            model.check_moderate(&omega)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rankine_names_and_ranges() {
+        let names: Vec<_> = RankineVortex.params().iter().map(|p| p.name).collect();
+        assert_eq!(names, ["r_max", "v_max", "mu"]);
+        assert_eq!(RankineVortex.params()[0].range_text(), "(0, inf)");
+        assert!(RankineVortex.validate(&[30.0, 0.7, 0.6]).is_ok());
+        assert!(RankineVortex.check_moderate(&[30.0, 0.7, 0.6]).is_ok());
+        let err = RankineVortex.check_moderate(&[30.0, 1.0, 0.6]).unwrap_err();
+        assert_eq!(err.field(), Some("v_max"));
+        assert!(RankineVortex.validate(&[0.0, 0.5, 0.6]).is_err());
+        assert!(RankineVortex.validate(&[30.0, 0.5]).is_err());
+        assert!(RankineVortex.validate(&[30.0, f64::NAN, 0.6]).is_err());
+    }
+
+    #[test]
+    fn profile_matches_velocity_magnitude() {
+        let omega = [30.0, 0.7, 0.6];
+        for &rad in &[0.5, 10.0, 29.9, 30.0, 30.1, 75.0] {
+            let f = RankineVortex.velocity(&omega, Vec2::new(rad * 0.6, rad * 0.8));
+            let h = RankineVortex::profile(30.0, 0.6, rad);
+            assert!((f.norm() - 0.7 * h).abs() < 1e-12, "radius {rad}");
+        }
+    }
+}
