@@ -121,7 +121,10 @@ pub struct ClosedLoop<F: FlowModel> {
     control: FormationControl,
     dynamics: DynamicsConfig,
     states: Vec<VehicleState>,
-    time: f64,
+    /// Time of the last reset and steps since then: `time = t0 + steps · dt`, exact on the
+    /// dt grid (no accumulated rounding).
+    t0: f64,
+    steps_since_reset: u64,
     counters: LoopCounters,
     stages: [Vec<VehicleState>; 4],
     probe: Vec<VehicleState>,
@@ -168,7 +171,8 @@ impl<F: FlowModel> ClosedLoop<F> {
             estimate,
             control,
             dynamics,
-            time: 0.0,
+            t0: 0.0,
+            steps_since_reset: 0,
             counters: LoopCounters::default(),
             stages: [blank.clone(), blank.clone(), blank.clone(), blank.clone()],
             probe: blank,
@@ -209,9 +213,9 @@ impl<F: FlowModel> ClosedLoop<F> {
     pub fn n_vehicles(&self) -> usize {
         self.states.len()
     }
-    /// Simulated time (time units).
+    /// Simulated time (time units), `t0 + steps · dt`.
     pub fn time(&self) -> f64 {
-        self.time
+        self.t0 + self.steps_since_reset as f64 * self.dynamics.dt
     }
     /// Event counters since construction.
     pub fn counters(&self) -> LoopCounters {
@@ -244,7 +248,8 @@ impl<F: FlowModel> ClosedLoop<F> {
             ));
         }
         self.states.copy_from_slice(states);
-        self.time = time;
+        self.t0 = time;
+        self.steps_since_reset = 0;
         Ok(())
     }
 
@@ -282,7 +287,7 @@ impl<F: FlowModel> ClosedLoop<F> {
         for s in &mut self.states {
             s.theta = wrap_angle(s.theta);
         }
-        self.time += h;
+        self.steps_since_reset += 1;
         self.counters.steps += 1;
         self.counters.saturated += self.scratch.saturated.iter().filter(|&&b| b).count() as u64;
         self.counters.clipped += self.scratch.clipped.iter().filter(|&&b| b).count() as u64;

@@ -49,6 +49,50 @@ pub fn from_path<T: DeserializeOwned + Validate>(path: impl AsRef<Path>) -> Resu
     }
 }
 
+/// Applies `overrides` (a JSON object, e.g. keyword arguments from Python or a server
+/// request) to `base` and validates the result: objects merge key by key, recursively; any
+/// other value replaces the base value. A tagged object (with a `kind` or `model` key) whose
+/// tag differs from the base's replaces it whole, so switching variants works
+/// (`{"start": {"kind": "fixed", "states": [...]}}`). Unknown keys are rejected by name.
+pub fn with_overrides<T: Serialize + DeserializeOwned + Validate>(
+    base: &T,
+    overrides: &serde_json::Value,
+) -> Result<T> {
+    if !(overrides.is_object() || overrides.is_null()) {
+        return Err(Error::config("overrides", overrides, "a JSON object of config fields"));
+    }
+    let mut value =
+        serde_json::to_value(base).map_err(|e| Error::Parse { format: "JSON", message: e.to_string() })?;
+    merge(&mut value, overrides);
+    let merged: T =
+        serde_json::from_value(value).map_err(|e| Error::Parse { format: "JSON", message: e.to_string() })?;
+    merged.validate()?;
+    Ok(merged)
+}
+
+fn merge(base: &mut serde_json::Value, over: &serde_json::Value) {
+    use serde_json::Value;
+    match (base, over) {
+        (Value::Object(b), Value::Object(o)) => {
+            let retagged =
+                ["kind", "model"].iter().any(|tag| o.get(*tag).is_some_and(|t| b.get(*tag) != Some(t)));
+            if retagged {
+                *b = o.clone();
+                return;
+            }
+            for (k, v) in o {
+                match b.get_mut(k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v.clone(),
+    }
+}
+
 /// Where the vehicles start. Random kinds draw headings uniformly in `[−π, π)`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]

@@ -28,6 +28,22 @@ pub enum Error {
         /// The parser's message, naming the key.
         message: String,
     },
+    /// An action with a NaN or infinite component. The environment's state is unchanged.
+    #[error("invalid action{}: component {component} = {value}: allowed a finite number (finite values outside [-1, 1] are clipped)", env_suffix(*.env))]
+    Action {
+        /// Index of the environment in its batch (`None` for a lone environment).
+        env: Option<usize>,
+        /// Index of the bad component (0: ρ, 1: R).
+        component: usize,
+        /// The value given.
+        value: f64,
+    },
+    /// `step` on an episode that has ended (or was never reset): call `reset` first.
+    #[error("step on a finished episode{}: call reset() first", env_suffix(*.env))]
+    EpisodeFinished {
+        /// Index of the environment in its batch (`None` for a lone environment).
+        env: Option<usize>,
+    },
     /// A config file that cannot be read.
     #[error("cannot read config file `{path}`: {message}")]
     Io {
@@ -54,6 +70,17 @@ impl Error {
         }
     }
 
+    /// Attaches the index of the environment in its batch to an action or episode error,
+    /// and the prefix `envs[i]` to a config error.
+    pub fn in_env(self, i: usize) -> Self {
+        match self {
+            Error::Action { component, value, .. } => Error::Action { env: Some(i), component, value },
+            Error::EpisodeFinished { .. } => Error::EpisodeFinished { env: Some(i) },
+            other @ Error::Config { .. } => other.in_field(&format!("envs[{i}]")),
+            other => other,
+        }
+    }
+
     /// The dotted field path of a [`Error::Config`], if this is one.
     pub fn field(&self) -> Option<&str> {
         match self {
@@ -61,6 +88,10 @@ impl Error {
             _ => None,
         }
     }
+}
+
+fn env_suffix(env: Option<usize>) -> String {
+    env.map(|i| format!(" of env {i}")).unwrap_or_default()
 }
 
 /// Result alias of `env_core`.

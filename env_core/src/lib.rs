@@ -10,6 +10,8 @@
 //! | [`vehicle`] | self-propelled vehicles in a moderate flow (9)-(18) |
 //! | [`formation`] | circular formation control, Theorems 1 and 2 (26)-(36) |
 //! | [`closed_loop`] | the closed-loop system (1) and its integration |
+//! | [`filter`] | the recursive Bayesian grid filter (23)-(25) |
+//! | [`gramian`] | the empirical observability gramian (21) and metrics (19)-(20) |
 //! | [`config`] | TOML / JSON configuration, validated |
 //!
 //! Units: the vehicle's speed relative to the flow is 1; lengths and times share one
@@ -27,11 +29,15 @@
 //! assert!((sim.time() - 10.0).abs() < 1e-9);
 //! ```
 
+pub mod batch;
 pub mod closed_loop;
 pub mod config;
+pub mod env;
 pub mod error;
+pub mod filter;
 pub mod flow;
 pub mod formation;
+pub mod gramian;
 pub mod vehicle;
 
 pub use error::{Error, Result};

@@ -136,3 +136,25 @@ fn bad_enum_values_are_rejected() {
         assert!(matches!(from_toml_str::<ClosedLoopConfig>(doc), Err(Error::Parse { .. })), "{doc}");
     }
 }
+
+#[test]
+fn overrides_merge_deeply_and_switch_variants() {
+    use env_core::config::with_overrides;
+    use serde_json::json;
+    let base = ClosedLoopConfig::default();
+    let cfg = with_overrides(&base, &json!({"dynamics": {"dt": 0.05}, "formation": {"rho": 40.0}})).unwrap();
+    assert_eq!(cfg.dynamics.dt, 0.05);
+    assert_eq!(cfg.dynamics.turn_rate_limit, base.dynamics.turn_rate_limit, "siblings kept");
+    assert_eq!(cfg.formation.rho, 40.0);
+    assert_eq!(cfg.formation.radius, base.formation.radius);
+    let cfg =
+        with_overrides(&base, &json!({"start": {"kind": "cluster", "centre": [0.0, 60.0], "spread": 3.0}}))
+            .unwrap();
+    assert!(matches!(cfg.start, env_core::config::StartConfig::Cluster { .. }));
+    // Unknown keys and bad values are named.
+    let err = with_overrides(&base, &json!({"dynamics": {"dtt": 0.1}})).unwrap_err();
+    assert!(err.to_string().contains("unknown field `dtt`"), "{err}");
+    let err = with_overrides(&base, &json!({"flow": {"v_max": 1.0}})).unwrap_err();
+    assert_eq!(err.field(), Some("flow.v_max"));
+    assert!(with_overrides(&base, &json!([1, 2])).is_err());
+}

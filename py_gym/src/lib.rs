@@ -1,1 +1,22 @@
-//! Placeholder: built out by a later issue.
+//! `vortex_gym._core`: the native module of the Python package `vortex_gym`.
+//!
+//! Thin bindings over `env_core` and `baselines`, one file per core module (`env`,
+//! `batch`, `baselines`), one error table (`error`). The bindings translate types and
+//! release the GIL; they never compute physics.
+
+mod batch;
+mod config;
+mod env;
+mod error;
+
+use pyo3::prelude::*;
+
+/// The native module.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    error::register(m)?;
+    m.add_class::<env::PyEnv>()?;
+    m.add_class::<batch::PyBatch>()?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

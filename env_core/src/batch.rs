@@ -1,0 +1,249 @@
+//! Many environments stepped at once on a thread pool.
+//!
+//! A [`Batch`] owns `n` [`Env`]s (each with its own config; all with the same observation
+//! length) and a rayon pool. [`Batch::step`] validates every action first (a NaN anywhere
+//! is an error naming the env, and no env moves), then steps all envs in parallel, writing
+//! observations, rewards and flags into the caller's buffers.
+//!
+//! # Autoreset ([`AutoReset`], Gymnasium's semantics)
+//! * `NextStep` (default): an env that ended stays ended for one call; on the next
+//!   [`Batch::step`] its action is ignored, it resets, and it reports its reset observation
+//!   with reward 0 and both flags false ([`Batch::was_reset`] marks it).
+//! * `SameStep`: an env that ends resets within the same call; the observation returned is
+//!   the reset one, the final observation and info are kept ([`Batch::final_obs`],
+//!   [`Batch::final_info`]).
+//!
+//! # Seeding
+//! [`Batch::reset`] with seed `s` seeds env `i` with `s + i`; autoresets continue each env's
+//! own stream, so env `i` reproduces a lone env seeded `s + i` bit for bit.
+
+use crate::env::{Env, EnvConfig, StepInfo};
+use crate::error::{Error, Result};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// When an ended env of a batch is reset.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AutoReset {
+    /// On the step after the one that ended it (default; Gymnasium's `NEXT_STEP`).
+    #[default]
+    NextStep,
+    /// Within the step that ended it, keeping the final observation and info
+    /// (Gymnasium's `SAME_STEP`).
+    SameStep,
+}
+
+/// Per-env bookkeeping of the autoreset.
+#[derive(Clone, Debug, Default)]
+struct Slot {
+    /// NextStep: the env ended in the previous call and resets in this one.
+    pending: bool,
+    /// The env was reset during the last call.
+    was_reset: bool,
+    /// SameStep: the env ended in the last call (its final obs/info are kept).
+    has_final: bool,
+    final_info: StepInfo,
+}
+
+/// A batch of environments (see the [module docs](self)).
+pub struct Batch {
+    envs: Vec<Env>,
+    slots: Vec<Slot>,
+    final_obs: Vec<f32>,
+    obs_dim: usize,
+    autoreset: AutoReset,
+    pool: rayon::ThreadPool,
+}
+
+impl std::fmt::Debug for Batch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Batch")
+            .field("n_envs", &self.envs.len())
+            .field("threads", &self.pool.current_num_threads())
+            .field("autoreset", &self.autoreset)
+            .finish()
+    }
+}
+
+impl Batch {
+    /// A batch of one env per config, on a pool of `threads` threads (0: one per core).
+    /// Every config is validated (errors are prefixed `envs[i]`); all must give the same
+    /// observation length.
+    pub fn new(configs: Vec<EnvConfig>, threads: usize, autoreset: AutoReset) -> Result<Self> {
+        if configs.is_empty() {
+            return Err(Error::config("num_envs", 0, "at least 1"));
+        }
+        let obs_dim = configs[0].obs_dim();
+        let mut envs = Vec::with_capacity(configs.len());
+        for (i, cfg) in configs.into_iter().enumerate() {
+            if cfg.obs_dim() != obs_dim {
+                return Err(Error::config(
+                    format!("envs[{i}].n_vehicles"),
+                    cfg.n_vehicles,
+                    format!("{} (the same N in every env of a batch)", (obs_dim - 13) / 4),
+                ));
+            }
+            envs.push(Env::new(cfg).map_err(|e| e.in_env(i))?);
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| Error::config("threads", threads, format!("a thread count the OS allows ({e})")))?;
+        let n = envs.len();
+        Ok(Self {
+            envs,
+            slots: vec![Slot::default(); n],
+            final_obs: vec![0.0; n * obs_dim],
+            obs_dim,
+            autoreset,
+            pool,
+        })
+    }
+
+    /// `n` copies of one config.
+    pub fn uniform(config: EnvConfig, n: usize, threads: usize, autoreset: AutoReset) -> Result<Self> {
+        Self::new(vec![config; n], threads, autoreset)
+    }
+
+    /// Number of envs.
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+    /// Whether the batch is empty (never: [`Batch::new`] rejects it).
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+    /// Observation length of every env.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    /// The autoreset mode.
+    pub fn autoreset(&self) -> AutoReset {
+        self.autoreset
+    }
+    /// Threads of the pool.
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+    /// The envs.
+    pub fn envs(&self) -> &[Env] {
+        &self.envs
+    }
+    /// The info of env `i` after the last call (for SameStep, that of its new episode
+    /// when it was reset; see [`Batch::final_info`]).
+    pub fn info(&self, i: usize) -> &StepInfo {
+        self.envs[i].info()
+    }
+    /// Whether env `i` was reset during the last call.
+    pub fn was_reset(&self, i: usize) -> bool {
+        self.slots[i].was_reset
+    }
+    /// SameStep: the final observation of env `i` if it ended in the last call.
+    pub fn final_obs(&self, i: usize) -> Option<&[f32]> {
+        self.slots[i].has_final.then(|| &self.final_obs[i * self.obs_dim..(i + 1) * self.obs_dim])
+    }
+    /// SameStep: the final info of env `i` if it ended in the last call.
+    pub fn final_info(&self, i: usize) -> Option<&StepInfo> {
+        self.slots[i].has_final.then_some(&self.slots[i].final_info)
+    }
+
+    /// Resets every env (env `i` seeded `seed + i` when a seed is given), writing the
+    /// observations row by row into `obs` (`len × obs_dim`).
+    pub fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<()> {
+        self.check_len("obs", obs.len(), self.envs.len() * self.obs_dim)?;
+        let d = self.obs_dim;
+        let Self { envs, slots, pool, .. } = self;
+        pool.install(|| {
+            envs.par_iter_mut().zip(slots.par_iter_mut()).zip(obs.par_chunks_mut(d)).enumerate().try_for_each(
+                |(i, ((env, slot), row))| {
+                    *slot = Slot { final_info: std::mem::take(&mut slot.final_info), ..Slot::default() };
+                    slot.was_reset = true;
+                    env.reset(seed.map(|s| s.wrapping_add(i as u64)), row).map_err(|e| e.in_env(i))
+                },
+            )
+        })
+    }
+
+    /// Steps every env with its action (`actions`: `len × 2`, row-major), writing
+    /// observations (`len × obs_dim`), rewards and flags (`len` each). Every action is
+    /// checked before any env moves.
+    pub fn step(
+        &mut self,
+        actions: &[f64],
+        obs: &mut [f32],
+        rewards: &mut [f64],
+        terminated: &mut [bool],
+        truncated: &mut [bool],
+    ) -> Result<()> {
+        let n = self.envs.len();
+        self.check_len("actions", actions.len(), 2 * n)?;
+        self.check_len("obs", obs.len(), n * self.obs_dim)?;
+        self.check_len("rewards", rewards.len(), n)?;
+        self.check_len("terminated", terminated.len(), n)?;
+        self.check_len("truncated", truncated.len(), n)?;
+        for (i, a) in actions.chunks_exact(2).enumerate() {
+            // NextStep: an env about to reset ignores its action, but a NaN is still refused.
+            Env::check_action(a).map_err(|e| e.in_env(i))?;
+        }
+        let d = self.obs_dim;
+        let mode = self.autoreset;
+        let Self { envs, slots, final_obs, pool, .. } = self;
+        pool.install(|| {
+            (
+                envs.par_iter_mut(),
+                slots.par_iter_mut(),
+                actions.par_chunks(2),
+                obs.par_chunks_mut(d),
+                final_obs.par_chunks_mut(d),
+                rewards.par_iter_mut(),
+                terminated.par_iter_mut().zip(truncated.par_iter_mut()),
+            )
+                .into_par_iter()
+                .enumerate()
+                .try_for_each(
+                    |(i, (env, slot, action, row, final_row, reward, (term, trunc)))| {
+                        slot.was_reset = false;
+                        slot.has_final = false;
+                        if mode == AutoReset::NextStep && slot.pending {
+                            slot.pending = false;
+                            slot.was_reset = true;
+                            *reward = 0.0;
+                            *term = false;
+                            *trunc = false;
+                            return env.reset(None, row).map_err(|e| e.in_env(i));
+                        }
+                        let (r, te, tr) = env.step(action, row).map_err(|e| e.in_env(i))?;
+                        *reward = r;
+                        *term = te;
+                        *trunc = tr;
+                        if te || tr {
+                            match mode {
+                                AutoReset::NextStep => slot.pending = true,
+                                AutoReset::SameStep => {
+                                    final_row.copy_from_slice(row);
+                                    slot.final_info.clone_from(env.info());
+                                    slot.has_final = true;
+                                    slot.was_reset = true;
+                                    env.reset(None, row).map_err(|e| e.in_env(i))?;
+                                }
+                            }
+                        }
+                        Ok(())
+                    },
+                )
+        })
+    }
+
+    fn check_len(&self, field: &str, got: usize, want: usize) -> Result<()> {
+        if got == want {
+            Ok(())
+        } else {
+            Err(Error::config(
+                field,
+                format!("buffer of {got}"),
+                format!("{want} ({} envs)", self.envs.len()),
+            ))
+        }
+    }
+}

@@ -1,0 +1,118 @@
+//! Batches: env i of a batch equals a lone env seeded s + i, bit for bit, in both autoreset
+//! modes; per-env configs; bad actions.
+
+use env_core::Error;
+use env_core::batch::{AutoReset, Batch};
+use env_core::env::{Env, EnvConfig, RewardKind};
+
+/// Short episodes (3 decisions) so a run of 8 steps crosses two autoresets.
+fn short(mut cfg: EnvConfig) -> EnvConfig {
+    cfg.t_final = 150.0;
+    cfg
+}
+
+fn action(i: usize, t: usize) -> [f64; 2] {
+    [((i * 7 + t * 3) % 11) as f64 / 5.0 - 1.0, ((i + t) % 5) as f64 / 2.0 - 1.0]
+}
+
+/// What a lone env seeded `seed` reports over `steps` batch steps under `mode`:
+/// (obs, reward, terminated) per step, with the batch's autoreset emulated by hand.
+fn lone_trace(
+    cfg: EnvConfig,
+    seed: u64,
+    i: usize,
+    steps: usize,
+    mode: AutoReset,
+) -> Vec<(Vec<f32>, f64, bool)> {
+    let mut env = Env::new(cfg).unwrap();
+    let mut obs = vec![0.0; env.obs_dim()];
+    env.reset(Some(seed), &mut obs).unwrap();
+    let mut out = vec![];
+    let mut pending = false;
+    for t in 0..steps {
+        if pending {
+            env.reset(None, &mut obs).unwrap();
+            pending = false;
+            out.push((obs.clone(), 0.0, false));
+            continue;
+        }
+        let (r, term, _) = env.step(&action(i, t), &mut obs).unwrap();
+        if term {
+            match mode {
+                AutoReset::NextStep => pending = true,
+                AutoReset::SameStep => env.reset(None, &mut obs).unwrap(),
+            }
+        }
+        out.push((obs.clone(), r, term));
+    }
+    out
+}
+
+#[test]
+#[allow(clippy::needless_range_loop)] // t and i index the lone traces and the batch buffers alike
+fn env_i_of_a_batch_equals_a_lone_env_seeded_s_plus_i() {
+    let configs = vec![
+        short(EnvConfig::random()),
+        short(EnvConfig { reward: RewardKind::InformationGain, ..EnvConfig::paper() }),
+        short(EnvConfig { reward: RewardKind::Unobservability, ..EnvConfig::random() }),
+    ];
+    let steps = 8;
+    let seed = 100;
+    for mode in [AutoReset::NextStep, AutoReset::SameStep] {
+        let mut batch = Batch::new(configs.clone(), 2, mode).unwrap();
+        let (n, d) = (batch.len(), batch.obs_dim());
+        let mut obs = vec![0.0; n * d];
+        let (mut rew, mut term, mut trunc) = (vec![0.0; n], vec![false; n], vec![false; n]);
+        batch.reset(Some(seed), &mut obs).unwrap();
+        let lone: Vec<_> =
+            (0..n).map(|i| lone_trace(configs[i].clone(), seed + i as u64, i, steps, mode)).collect();
+        let mut resets_seen = 0;
+        for t in 0..steps {
+            let actions: Vec<f64> = (0..n).flat_map(|i| action(i, t)).collect();
+            batch.step(&actions, &mut obs, &mut rew, &mut term, &mut trunc).unwrap();
+            for i in 0..n {
+                let (lo, lr, lt) = &lone[i][t];
+                assert_eq!(&obs[i * d..(i + 1) * d], &lo[..], "{mode:?} env {i} step {t}");
+                assert_eq!(rew[i].to_bits(), lr.to_bits(), "{mode:?} env {i} step {t}");
+                assert_eq!(term[i], *lt, "{mode:?} env {i} step {t}");
+                assert!(!trunc[i]);
+                if mode == AutoReset::SameStep && term[i] {
+                    let fo = batch.final_obs(i).expect("final obs kept");
+                    assert_eq!(fo[fo.len() - 1], 1.0, "final obs is at the end of the mission");
+                    assert_eq!(batch.final_info(i).unwrap().decision, 3);
+                    assert_eq!(batch.info(i).decision, 0, "info of the new episode");
+                }
+                resets_seen += usize::from(batch.was_reset(i));
+            }
+        }
+        assert!(resets_seen >= 3, "{mode:?}: the run must cross autoresets ({resets_seen})");
+    }
+}
+
+#[test]
+fn a_nan_action_names_the_env_and_moves_no_env() {
+    let mut batch = Batch::uniform(short(EnvConfig::paper()), 3, 2, AutoReset::NextStep).unwrap();
+    let (n, d) = (batch.len(), batch.obs_dim());
+    let mut obs = vec![0.0; n * d];
+    let (mut rew, mut term, mut trunc) = (vec![0.0; n], vec![false; n], vec![false; n]);
+    batch.reset(Some(1), &mut obs).unwrap();
+    let before: Vec<String> =
+        batch.envs().iter().map(|e| format!("{:?}", e.closed_loop().states())).collect();
+    let actions = [0.0, 0.0, 0.0, f64::NAN, 0.0, 0.0];
+    let err = batch.step(&actions, &mut obs, &mut rew, &mut term, &mut trunc).unwrap_err();
+    assert!(matches!(err, Error::Action { env: Some(1), component: 1, .. }), "{err}");
+    assert!(err.to_string().contains("env 1"), "{err}");
+    let after: Vec<String> = batch.envs().iter().map(|e| format!("{:?}", e.closed_loop().states())).collect();
+    assert_eq!(before, after);
+    // Wrong buffer sizes are named errors too.
+    let err = batch.step(&actions[..4], &mut obs, &mut rew, &mut term, &mut trunc).unwrap_err();
+    assert_eq!(err.field(), Some("actions"));
+}
+
+#[test]
+fn mixed_vehicle_counts_are_rejected() {
+    let mut other = EnvConfig::paper();
+    other.n_vehicles = 4;
+    let err = Batch::new(vec![EnvConfig::paper(), other], 1, AutoReset::NextStep).unwrap_err();
+    assert_eq!(err.field(), Some("envs[1].n_vehicles"));
+}

@@ -1,0 +1,249 @@
+//! The RL environment: determinism, bounds, rewards, the paper scenario, bad input.
+
+use env_core::Error;
+use env_core::env::{Env, EnvConfig, RewardKind};
+
+/// The action that maps to the physical formation (ρ, R) under the default bounds.
+fn action_for(rho: f64, radius: f64) -> [f64; 2] {
+    [2.0 * rho / 80.0 - 1.0, 2.0 * (radius - 5.0) / 35.0 - 1.0]
+}
+
+fn run_episode(env: &mut Env, seed: u64, action: [f64; 2]) -> (Vec<Vec<f32>>, Vec<f64>) {
+    let mut obs = vec![0.0; env.obs_dim()];
+    env.reset(Some(seed), &mut obs).unwrap();
+    let mut all = vec![obs.clone()];
+    let mut rewards = vec![];
+    loop {
+        let (r, term, trunc) = env.step(&action, &mut obs).unwrap();
+        assert!(!trunc);
+        all.push(obs.clone());
+        rewards.push(r);
+        if term {
+            break;
+        }
+    }
+    (all, rewards)
+}
+
+#[test]
+fn paper_fixed_formation_estimates_the_truth() {
+    let mut env = Env::new(EnvConfig::paper()).unwrap();
+    let mut good = 0;
+    for seed in 0..5 {
+        let t0 = std::time::Instant::now();
+        let (_, rewards) = run_episode(&mut env, seed, action_for(30.0, 10.0));
+        let info = env.info();
+        eprintln!(
+            "seed {seed}: final error {:.4}, map {:?}, xi {:.3e}, rewards {:?} ({:?})",
+            info.estimate_error,
+            info.map,
+            info.xi_true,
+            rewards,
+            t0.elapsed()
+        );
+        assert_eq!(rewards.len(), 8);
+        assert!((info.rho - 30.0).abs() < 1e-12 && (info.radius - 10.0).abs() < 1e-12);
+        if info.estimate_error < 0.05 {
+            good += 1;
+        }
+    }
+    assert!(good >= 4, "{good} of 5 seeds below 5 % error");
+}
+
+#[test]
+fn same_seed_is_bit_identical_for_three_episodes() {
+    let mut a = Env::new(EnvConfig::random()).unwrap();
+    let mut b = Env::new(EnvConfig::random()).unwrap();
+    let actions = [[0.3, -0.5], [-1.0, 1.0], [0.9, 0.1]];
+    for (ep, action) in actions.iter().enumerate() {
+        // First episode seeded, the next two continue the stream (Gymnasium semantics).
+        let seed = (ep == 0).then_some(7);
+        let mut oa = vec![0.0; a.obs_dim()];
+        let mut ob = vec![0.0; b.obs_dim()];
+        a.reset(seed, &mut oa).unwrap();
+        b.reset(seed, &mut ob).unwrap();
+        assert_eq!(oa, ob);
+        loop {
+            let ra = a.step(action, &mut oa).unwrap();
+            let rb = b.step(action, &mut ob).unwrap();
+            assert_eq!(ra.0.to_bits(), rb.0.to_bits(), "episode {ep}");
+            assert_eq!(oa, ob, "episode {ep}");
+            assert_eq!(a.info(), b.info());
+            if ra.1 {
+                break;
+            }
+        }
+    }
+    // A different seed gives a different episode.
+    let mut oa = vec![0.0; a.obs_dim()];
+    let mut ob = vec![0.0; b.obs_dim()];
+    a.reset(Some(7), &mut oa).unwrap();
+    b.reset(Some(8), &mut ob).unwrap();
+    assert_ne!(oa, ob);
+}
+
+fn assert_in_bounds(env: &Env, obs: &[f32]) {
+    let (lo, hi) = env.observation_bounds();
+    for (i, &o) in obs.iter().enumerate() {
+        assert!(o.is_finite() && lo[i] <= o && o <= hi[i], "obs[{i}] = {o} outside [{}, {}]", lo[i], hi[i]);
+    }
+}
+
+#[test]
+fn observations_in_bounds_and_rewards_finite_in_every_mode() {
+    // Includes a formation entirely inside r_max (ρ = 5, R = 5: singular gramian, ξ = ∞)
+    // and out-of-box actions (clipped).
+    let actions = [[-0.875, -1.0], [5.0, -3.0], [1.0, 1.0], [-0.25, -0.714]];
+    for reward in [RewardKind::EstimateError, RewardKind::Unobservability, RewardKind::InformationGain] {
+        let mut env = Env::new(EnvConfig { reward, ..EnvConfig::random() }).unwrap();
+        let mut obs = vec![0.0; env.obs_dim()];
+        env.reset(Some(3), &mut obs).unwrap();
+        assert_in_bounds(&env, &obs);
+        for (k, a) in actions.iter().cycle().take(8).enumerate() {
+            let (r, _, _) = env.step(a, &mut obs).unwrap();
+            assert!(r.is_finite(), "{reward:?} step {k}: reward {r}");
+            assert_in_bounds(&env, &obs);
+            let info = env.info();
+            assert!(info.estimate_error.is_finite() && info.entropy_drop.is_finite());
+            assert!(info.unobservability_reward.is_finite());
+            if k % 4 == 1 {
+                assert_eq!(info.action_clipped, 2);
+                assert_eq!((info.rho, info.radius), (80.0, 5.0));
+            }
+        }
+    }
+}
+
+#[test]
+fn formation_inside_r_max_has_infinite_xi_and_capped_reward() {
+    // Start in the core and circle inside it: ρ = 5, R = 5 keeps every vehicle within
+    // r ≈ 12 < r_max = 30, where the flow does not depend on μ.
+    let cfg = EnvConfig {
+        reward: RewardKind::Unobservability,
+        start: env_core::config::StartConfig::Cluster { centre: [0.0, 5.0], spread: 2.0 },
+        ..EnvConfig::paper()
+    };
+    let mut env = Env::new(cfg).unwrap();
+    let mut obs = vec![0.0; env.obs_dim()];
+    env.reset(Some(1), &mut obs).unwrap();
+    let inside = action_for(5.0, 5.0);
+    for _ in 0..3 {
+        let (r, _, _) = env.step(&inside, &mut obs).unwrap();
+        assert!(env.closed_loop().states().iter().all(|s| s.position().norm() < 30.0));
+        assert_eq!(env.info().xi_true, f64::INFINITY);
+        assert_eq!(r, -12.0);
+    }
+}
+
+#[test]
+fn bad_actions_are_named_errors_and_change_nothing() {
+    let mut env = Env::new(EnvConfig::paper()).unwrap();
+    let mut obs = vec![0.0; env.obs_dim()];
+    // Step before reset.
+    assert!(matches!(env.step(&[0.0, 0.0], &mut obs), Err(Error::EpisodeFinished { env: None })));
+    env.reset(Some(2), &mut obs).unwrap();
+    let snapshot =
+        |env: &Env, obs: &[f32]| format!("{:?} {:?} {obs:?}", env.closed_loop().states(), env.info());
+    let before = snapshot(&env, &obs);
+    for (bad, comp) in [([f64::NAN, 0.0], 0), ([0.0, f64::INFINITY], 1), ([f64::NEG_INFINITY, 0.0], 0)] {
+        let err = env.step(&bad, &mut obs).unwrap_err();
+        match &err {
+            Error::Action { env: None, component, .. } => assert_eq!(*component, comp),
+            other => panic!("{other}"),
+        }
+        assert!(err.to_string().contains("component"));
+    }
+    assert!(env.step(&[0.0], &mut obs).is_err());
+    assert_eq!(snapshot(&env, &obs), before);
+    // Finish the episode; one more step is an error.
+    for _ in 0..8 {
+        env.step(&[0.0, 0.0], &mut obs).unwrap();
+    }
+    assert!(env.is_done());
+    assert!(matches!(env.step(&[0.0, 0.0], &mut obs), Err(Error::EpisodeFinished { .. })));
+}
+
+#[test]
+fn invalid_env_configs_name_the_field() {
+    use env_core::config::from_toml_str;
+    for (doc, field) in [
+        ("n_vehicles = 0", "n_vehicles"),
+        ("t_opt = 0.0", "t_opt"),
+        ("t_opt = 0.05", "t_opt"),
+        ("t_final = 420.0", "t_final"),
+        (
+            "truth = { kind = \"fixed\", flow = { model = \"rankine\", r_max = 30.0, v_max = 1.2, mu = 0.8 } }",
+            "truth.flow.v_max",
+        ),
+        (
+            "truth = { kind = \"random_rankine\", r_max = [10.0, 40.0], v_max = [0.2, 1.0], mu = [0.0, 1.0] }",
+            "truth.v_max",
+        ),
+        ("filter = { sigma = [0.0, 0.1] }", "filter.sigma[0]"),
+        ("action = { rho = [10.0, 5.0] }", "action.rho"),
+        ("action = { radius = [0.0, 5.0] }", "action.radius"),
+        ("xi_log10_cap = nan", "xi_log10_cap"),
+        ("dynamics = { dt = -1.0 }", "dynamics.dt"),
+        ("control = { gain = 0.0 }", "control.gain"),
+    ] {
+        let err = from_toml_str::<EnvConfig>(doc).expect_err(doc);
+        assert_eq!(err.field(), Some(field), "{doc}: {err}");
+    }
+    let err = from_toml_str::<EnvConfig>("rewrad = \"estimate_error\"").unwrap_err();
+    assert!(err.to_string().contains("unknown field `rewrad`"), "{err}");
+}
+
+#[test]
+fn snapshot_restores_bit_for_bit_mid_episode_and_before_reset() {
+    let mut env = Env::new(EnvConfig::random()).unwrap();
+    // Before any reset: the restored env draws the same first episode.
+    let fresh = Env::restore(&env.snapshot()).unwrap();
+    let mut a = vec![0.0; env.obs_dim()];
+    let mut b = a.clone();
+    let mut fresh = fresh;
+    env.reset(None, &mut a).unwrap();
+    fresh.reset(None, &mut b).unwrap();
+    assert_eq!(a, b);
+    env.step(&[0.2, -0.4], &mut a).unwrap();
+    env.step(&[-0.7, 0.9], &mut a).unwrap();
+    let snap = env.snapshot();
+    let json = serde_json::to_string(&snap).unwrap();
+    let mut copy = Env::restore(&serde_json::from_str(&json).unwrap()).unwrap();
+    assert_eq!(format!("{:?}", copy.info()), format!("{:?}", env.info()));
+    for _ in 0..3 {
+        let ra = env.step(&[0.1, 0.1], &mut a).unwrap();
+        let rb = copy.step(&[0.1, 0.1], &mut b).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(ra.0.to_bits(), rb.0.to_bits());
+    }
+    // Corrupt snapshots are named errors.
+    let mut bad = snap.clone();
+    bad.rng_seed = "zz".into();
+    assert_eq!(Env::restore(&bad).unwrap_err().field(), Some("rng_seed"));
+}
+
+#[test]
+fn trajectory_and_marginals_for_rendering() {
+    let mut env = Env::new(EnvConfig::paper()).unwrap();
+    env.set_record_trajectory(true);
+    let mut obs = vec![0.0; env.obs_dim()];
+    env.reset(Some(4), &mut obs).unwrap();
+    env.step(&action_for(30.0, 10.0), &mut obs).unwrap();
+    let n = env.config().n_vehicles;
+    let tr = env.trajectory().unwrap();
+    assert_eq!(tr.len(), (1 + env.config().steps_per_decision()) * n * 2);
+    let last = &tr[tr.len() - 2 * n..];
+    for (k, s) in env.closed_loop().states().iter().enumerate() {
+        assert_eq!((last[2 * k], last[2 * k + 1]), (s.x as f32, s.y as f32));
+    }
+    let m = env.marginal_2d(0, 2).unwrap();
+    assert_eq!(m.len(), 50 * 50);
+    assert!((m.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    // Its r_max marginal equals the filter's 1-D marginal.
+    let one = &env.filter().summary().marginals[0];
+    for i in 0..50 {
+        let row: f64 = m[i * 50..(i + 1) * 50].iter().sum();
+        assert!((row - one[i]).abs() < 1e-9);
+    }
+    assert!(env.marginal_2d(2, 1).is_err());
+}

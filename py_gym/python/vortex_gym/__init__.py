@@ -1,0 +1,55 @@
+"""vortex_gym: observability-based multi-vehicle sampling of a Rankine vortex, for Gymnasium.
+
+A fast Rust core (``vortex_gym._core``) simulates the paper of DeVries, Majumdar and Paley
+(ICUAS 2012): vehicles in a Rankine vortex, a recursive Bayesian grid filter, circular
+formation control and the empirical observability gramian. This package exposes it as
+
+- :class:`VortexSamplingEnv`, registered as ``vortex_gym/VortexSampling-v0`` (random truth)
+  and ``vortex_gym/VortexSamplingPaper-v0`` (the paper's Section IV mission);
+- :class:`VortexVectorEnv`, the native vector env behind
+  ``gymnasium.make_vec(id, n, vectorization_mode="vector_entry_point")``;
+- ``vortex_gym.sb3.VortexVecEnv``, a stable-baselines3 ``VecEnv``;
+- ``vortex_gym.baselines``: the paper's observability planner and simple policies.
+
+Every error is a :class:`VortexGymError` (``ConfigError``, ``ActionError``,
+``EpisodeError``, ``ServerError``).
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+from ._core import (
+    ActionError,
+    ConfigError,
+    EpisodeError,
+    ServerError,
+    VortexGymError,
+    __version__,
+)
+from .envs import VortexSamplingEnv
+from .vector import VortexVectorEnv
+
+__all__ = [
+    "ActionError",
+    "ConfigError",
+    "EpisodeError",
+    "ServerError",
+    "VortexGymError",
+    "VortexSamplingEnv",
+    "VortexVectorEnv",
+    "ENV_IDS",
+    "__version__",
+]
+
+#: The registered environment ids.
+ENV_IDS = ("vortex_gym/VortexSampling-v0", "vortex_gym/VortexSamplingPaper-v0")
+
+for _id, _scenario in zip(ENV_IDS, ("random", "paper")):
+    if _id not in registry:
+        register(
+            id=_id,
+            entry_point="vortex_gym.envs:VortexSamplingEnv",
+            vector_entry_point="vortex_gym.vector:VortexVectorEnv",
+            kwargs={"scenario": _scenario},
+        )

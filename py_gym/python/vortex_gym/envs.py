@@ -1,0 +1,214 @@
+"""The Gymnasium environment :class:`VortexSamplingEnv` over the Rust core."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from . import _core
+from ._core import ActionError
+
+__all__ = ["VortexSamplingEnv", "make_core_env", "config_overrides"]
+
+PARAM_NAMES = ("r_max", "v_max", "mu")
+
+
+def config_overrides(kwargs: dict[str, Any]) -> str | None:
+    """The JSON object of config fields given as keyword arguments (None when empty).
+
+    Nested fields are given as dicts, e.g. ``dynamics={"dt": 0.05}``; unknown keys raise
+    :class:`vortex_gym.ConfigError` naming the key.
+    """
+    if not kwargs:
+        return None
+    try:
+        return json.dumps(kwargs, allow_nan=True)
+    except TypeError as err:
+        raise _core.ConfigError(f"config keyword arguments must be JSON-like values: {err}") from None
+
+
+def make_core_env(scenario: str = "paper", config: str | None = None, **kwargs: Any) -> _core.Env:
+    """A validated core env of ``scenario`` (or the config file ``config``) with ``kwargs`` applied."""
+    return _core.Env(scenario, None if config is None else str(config), config_overrides(kwargs))
+
+
+def as_action(action: Any) -> np.ndarray:
+    """``action`` as a float64 array of shape (2,), or :class:`ActionError` naming the problem."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ActionError(f"invalid `action`: {err}: allowed a float array of shape (2,)") from None
+    if a.shape != (2,):
+        a = a.reshape(-1) if a.size == 2 else a
+    if a.shape != (2,):
+        raise ActionError(f"invalid `action`: shape {np.shape(action)}: allowed shape (2,) = (rho, radius) in [-1, 1]")
+    return np.ascontiguousarray(a)
+
+
+class VortexSamplingEnv(gym.Env):
+    """Multi-vehicle sampling of a Rankine vortex: choose where the sensors fly.
+
+    ## Description
+    A fleet of ``N`` unit-speed vehicles circles in a Rankine vortex with unknown parameters
+    ``Ω = (r_max, v_max, μ)`` (DeVries, Majumdar & Paley, ICUAS 2012). Every decision the
+    agent picks a circular formation — centre distance ``ρ`` from the vortex centre and radius
+    ``R`` — which Theorem 2 formation control then flies for ``T_opt`` seconds (default 50 s,
+    500 steps of ``dt = 0.1``), using the current estimate of the flow. At every step each
+    vehicle measures the flow with Gaussian noise (``σ = 0.1`` per axis) and a recursive
+    Bayesian grid filter (50³ grid) updates the posterior over ``Ω``.
+
+    ## Action Space
+    ``Box(-1, 1, (2,), float32)``, mapped affinely to ``ρ ∈ [0, 80]`` and ``R ∈ [5, 40]``
+    (configurable through ``action={"rho": [lo, hi], "radius": [lo, hi]}``). Values outside
+    ``[-1, 1]`` are clipped (counted in ``info["action_clipped"]``); NaN or infinite values
+    raise :class:`vortex_gym.ActionError`. The physical ``(ρ, R)`` applied are in ``info``.
+
+    ## Observation Space
+    ``Box(float32)`` of ``13 + 4N`` entries (33 for ``N = 5``):
+
+    ============  ===========================================================  ==========
+    index         value                                                        range
+    ============  ===========================================================  ==========
+    0, 1, 2       estimate (MAP) of r_max, v_max, μ, normalised by the grid box [0, 1]
+    3, 4, 5       posterior mean, normalised likewise                          [0, 1]
+    6, 7, 8       posterior standard deviation / grid span                     [0, 0.5]
+    9             posterior entropy / ln(grid size)                            [0, 1]
+    10+4k, 11+4k  vehicle k position x/100, y/100 (clipped)                    [-5, 5]
+    12+4k, 13+4k  vehicle k inertial course cos γ, sin γ                       [-1, 1]
+    10+4N, 11+4N  previous action (0 after reset)                              [-1, 1]
+    12+4N         fraction of the mission elapsed, t / T_final                 [0, 1]
+    ============  ===========================================================  ==========
+
+    With ``observation="dict"`` the observation is a ``Dict`` with ``"vector"`` (the above) and
+    ``"marginal_r_max"``, ``"marginal_v_max"``, ``"marginal_mu"``: the three 1-D marginal
+    posteriors over the grid nodes.
+
+    ## Rewards
+    Chosen by ``reward=``:
+
+    - ``"estimate_error"`` (default): ``−‖(Ω̂ − Ω) / span‖₂`` after the segment;
+    - ``"unobservability"``: ``−min(log10 ξ, 12)``, ``ξ`` the unobservability index of the
+      empirical observability gramian (eq. 21) about the true ``Ω`` over the segment just
+      flown; a singular gramian (e.g. a formation inside ``r_max``) scores ``−12``;
+    - ``"information_gain"``: the drop of the posterior entropy over the segment (nats).
+
+    ``info`` carries ``estimate_error``, ``xi_true``, ``unobservability_reward`` and
+    ``entropy_drop`` whatever the choice, plus ``truth``, ``map``, ``time``, ``rho``,
+    ``radius``, ``decision``, ``action_clipped``, ``saturated``, ``clipped``.
+
+    ## Starting State
+    Vehicles clustered (radius 10) about ``(0, 70)``, outside ``r_max``, headings uniform;
+    uniform prior; the initial estimate is a grid node drawn at random. ``paper``: truth
+    ``Ω = (30, 0.5, 0.8)``; ``random``: truth drawn per episode from
+    ``r_max ∈ [15, 50]``, ``v_max ∈ [0.2, 0.8]``, ``μ ∈ [0.2, 1]``.
+
+    ## Episode End
+    ``terminated`` when the mission time ``T_final`` (default 400 s: 8 decisions) is reached;
+    ``truncated`` only from wrappers (none is registered by default).
+
+    ## Arguments
+    ``gymnasium.make("vortex_gym/VortexSampling-v0", **kwargs)`` (random truth) or
+    ``"vortex_gym/VortexSamplingPaper-v0"`` (the paper's truth). Keyword arguments:
+
+    - ``render_mode``: ``None`` or ``"rgb_array"`` (the paper's Fig. 7/8 four panels);
+    - ``config``: path of a TOML/JSON config file (replaces the scenario);
+    - ``observation``: ``"vector"`` (default) or ``"dict"``;
+    - any field of the Rust ``EnvConfig``: ``n_vehicles``, ``t_opt``, ``t_final``,
+      ``reward``, ``dynamics={"dt": ..., "turn_rate_limit": ...}``,
+      ``filter={"sigma": [sx, sy], "grid": {"axes": [...]}}``,
+      ``truth={"kind": "fixed", "flow": {"model": "rankine", "r_max": ..., "v_max": ...,
+      "mu": ...}}``, ``start={"kind": "cluster", "centre": [x, y], "spread": s}``,
+      ``control={"gain": ..., "direction": ±1, "informed": [...]}``, ``action``, ``gramian``,
+      ``xi_log10_cap``, ``position_scale``, ``position_clip``.
+
+    Invalid values raise :class:`vortex_gym.ConfigError` naming the field and the allowed
+    range (e.g. a true ``v_max ≥ 1`` breaks the moderate-flow model).
+
+    ## Version History
+    - v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+
+    def __init__(
+        self,
+        scenario: str = "paper",
+        render_mode: str | None = None,
+        config: str | None = None,
+        observation: str = "vector",
+        **kwargs: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise _core.ConfigError(f"invalid `render_mode` = {render_mode!r}: allowed None or 'rgb_array'")
+        if observation not in ("vector", "dict"):
+            raise _core.ConfigError(f"invalid `observation` = {observation!r}: allowed 'vector' or 'dict'")
+        self.scenario = scenario
+        self.render_mode = render_mode
+        self.observation_mode = observation
+        self.core = make_core_env(scenario, config, **kwargs)
+        low, high = self.core.observation_bounds()
+        vector = spaces.Box(low, high, dtype=np.float32)
+        if observation == "dict":
+            self.observation_space = spaces.Dict(
+                {
+                    "vector": vector,
+                    **{
+                        f"marginal_{name}": spaces.Box(0.0, 1.0, (len(self.core.grid_nodes(i)),), dtype=np.float32)
+                        for i, name in enumerate(self.core.param_names())
+                    },
+                }
+            )
+        else:
+            self.observation_space = vector
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        if render_mode == "rgb_array":
+            self.core.set_record_trajectory(True)
+        self._last_plan: tuple[np.ndarray, np.ndarray] | None = None
+
+    # Gymnasium API ---------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        obs, info = self.core.reset(seed)
+        self._last_plan = None
+        return self._observe(obs), info
+
+    def step(self, action: Any):
+        obs, reward, terminated, truncated, info = self.core.step(as_action(action))
+        return self._observe(obs), float(reward), bool(terminated), bool(truncated), info
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from .render import render_mission
+
+        return render_mission(self.core, plan=self._last_plan)
+
+    def close(self) -> None:
+        pass
+
+    # Helpers ---------------------------------------------------------------------------
+
+    def _observe(self, obs: np.ndarray):
+        if self.observation_mode == "vector":
+            return obs
+        out = {"vector": obs}
+        for name, marg in zip(self.core.param_names(), self.core.marginals()):
+            out[f"marginal_{name}"] = np.asarray(marg, dtype=np.float32)
+        return out
+
+    def set_plan(self, rho: np.ndarray, xi: np.ndarray) -> None:
+        """Record the ξ-versus-ρ curve of the current plan, drawn in panel (c) by ``render()``."""
+        self._last_plan = (np.asarray(rho, dtype=np.float64), np.asarray(xi, dtype=np.float64))
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """The full, validated configuration as a dict."""
+        return json.loads(self.core.config_json())
+
+    def __repr__(self) -> str:
+        return f"<VortexSamplingEnv scenario={self.scenario!r} {self.core!r}>"

@@ -1,0 +1,190 @@
+//! Bindings of `env_core::batch`: many environments stepped in Rust threads, writing into
+//! preallocated numpy arrays with the GIL released.
+
+use crate::config;
+use crate::error::{VortexGymError, detached, to_py};
+use env_core::batch::{AutoReset, Batch};
+use env_core::env::StepInfo;
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray1, PyReadwriteArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// A batch of environments (the Rust core of the vector envs).
+///
+/// `Batch(configs, threads=0, autoreset="next_step")`: `configs` is a list of config JSON
+/// texts (one per env, e.g. from `Env.config_json()`); `threads = 0` uses one per core.
+#[pyclass(name = "Batch", module = "vortex_gym._core")]
+pub struct PyBatch {
+    pub(crate) inner: Batch,
+}
+
+fn contiguous<'a, T>(slice: Result<&'a mut [T], numpy::AsSliceError>, field: &str) -> PyResult<&'a mut [T]> {
+    slice.map_err(|_| {
+        to_py(env_core::Error::config(field, "a non-contiguous array", "a C-contiguous numpy array"))
+    })
+}
+
+/// Vectorised infos: every field of `StepInfo` as an array over the envs `idx`.
+fn infos_dict<'py>(py: Python<'py>, infos: &[&StepInfo]) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let col = |f: &dyn Fn(&StepInfo) -> f64| infos.iter().map(|i| f(i)).collect::<Vec<f64>>();
+    d.set_item("time", PyArray1::from_vec(py, col(&|i| i.time)))?;
+    d.set_item("decision", PyArray1::from_vec(py, infos.iter().map(|i| i.decision as i64).collect()))?;
+    let m = infos.first().map_or(0, |i| i.truth.len());
+    let mat = |f: &dyn Fn(&StepInfo) -> &[f64]| -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let flat: Vec<f64> = infos.iter().flat_map(|i| f(i).iter().copied()).collect();
+        PyArray1::from_vec(py, flat).reshape([infos.len(), m])
+    };
+    d.set_item("truth", mat(&|i| &i.truth)?)?;
+    d.set_item("map", mat(&|i| &i.map)?)?;
+    d.set_item("rho", PyArray1::from_vec(py, col(&|i| i.rho)))?;
+    d.set_item("radius", PyArray1::from_vec(py, col(&|i| i.radius)))?;
+    d.set_item(
+        "action_clipped",
+        PyArray1::from_vec(py, infos.iter().map(|i| i64::from(i.action_clipped)).collect()),
+    )?;
+    d.set_item("estimate_error", PyArray1::from_vec(py, col(&|i| i.estimate_error)))?;
+    d.set_item("xi_true", PyArray1::from_vec(py, col(&|i| i.xi_true)))?;
+    d.set_item("unobservability_reward", PyArray1::from_vec(py, col(&|i| i.unobservability_reward)))?;
+    d.set_item("entropy", PyArray1::from_vec(py, col(&|i| i.entropy)))?;
+    d.set_item("entropy_drop", PyArray1::from_vec(py, col(&|i| i.entropy_drop)))?;
+    d.set_item("saturated", PyArray1::from_vec(py, infos.iter().map(|i| i.saturated as i64).collect()))?;
+    d.set_item("clipped", PyArray1::from_vec(py, infos.iter().map(|i| i.clipped as i64).collect()))?;
+    Ok(d)
+}
+
+#[pymethods]
+impl PyBatch {
+    #[new]
+    #[pyo3(signature = (configs, threads = 0, autoreset = "next_step"))]
+    fn new(py: Python<'_>, configs: Vec<String>, threads: usize, autoreset: &str) -> PyResult<Self> {
+        let mode = match autoreset {
+            "next_step" => AutoReset::NextStep,
+            "same_step" => AutoReset::SameStep,
+            other => {
+                return Err(to_py(env_core::Error::config(
+                    "autoreset_mode",
+                    other,
+                    "`next_step` or `same_step`",
+                )));
+            }
+        };
+        let cfgs = configs.iter().map(|c| config::from_json(c)).collect::<PyResult<Vec<_>>>()?;
+        let inner = detached(py, move || Batch::new(cfgs, threads, mode))?;
+        Ok(Self { inner })
+    }
+
+    /// Number of envs.
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+
+    /// Observation length of every env.
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.inner.obs_dim()
+    }
+
+    /// Threads of the pool.
+    #[getter]
+    fn threads(&self) -> usize {
+        self.inner.threads()
+    }
+
+    /// `"next_step"` or `"same_step"`.
+    #[getter]
+    fn autoreset(&self) -> &'static str {
+        match self.inner.autoreset() {
+            AutoReset::NextStep => "next_step",
+            AutoReset::SameStep => "same_step",
+        }
+    }
+
+    /// Resets every env (env i seeded `seed + i`), writing into `obs` `(n, obs_dim)` float32.
+    #[pyo3(signature = (obs, seed = None))]
+    fn reset(
+        &mut self,
+        py: Python<'_>,
+        mut obs: PyReadwriteArray2<'_, f32>,
+        seed: Option<u64>,
+    ) -> PyResult<()> {
+        let obs = contiguous(obs.as_slice_mut(), "obs")?;
+        let batch = &mut self.inner;
+        detached(py, move || batch.reset(seed, obs))
+    }
+
+    /// Steps every env; `actions` `(n, 2)` float64; writes `obs` `(n, obs_dim)` float32,
+    /// `rewards` `(n,)` float64, `terminated`, `truncated` `(n,)` bool.
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        actions: PyReadonlyArray2<'_, f64>,
+        mut obs: PyReadwriteArray2<'_, f32>,
+        mut rewards: PyReadwriteArray1<'_, f64>,
+        mut terminated: PyReadwriteArray1<'_, bool>,
+        mut truncated: PyReadwriteArray1<'_, bool>,
+    ) -> PyResult<()> {
+        let actions = actions.as_slice().map_err(|_| {
+            to_py(env_core::Error::config("actions", "a non-contiguous array", "a C-contiguous (n, 2) array"))
+        })?;
+        let obs = contiguous(obs.as_slice_mut(), "obs")?;
+        let rewards = contiguous(rewards.as_slice_mut(), "rewards")?;
+        let terminated = contiguous(terminated.as_slice_mut(), "terminated")?;
+        let truncated = contiguous(truncated.as_slice_mut(), "truncated")?;
+        let batch = &mut self.inner;
+        detached(py, move || batch.step(actions, obs, rewards, terminated, truncated))
+    }
+
+    /// Vectorised infos of the last call: a dict of arrays over the envs.
+    fn infos<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let all: Vec<&StepInfo> = (0..self.inner.len()).map(|i| self.inner.info(i)).collect();
+        infos_dict(py, &all)
+    }
+
+    /// Which envs were reset during the last call.
+    fn was_reset<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        PyArray1::from_vec(py, (0..self.inner.len()).map(|i| self.inner.was_reset(i)).collect())
+    }
+
+    /// Same-step autoreset: which envs ended in the last call (their final obs/info kept).
+    fn final_mask<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        PyArray1::from_vec(py, (0..self.inner.len()).map(|i| self.inner.final_obs(i).is_some()).collect())
+    }
+
+    /// Same-step autoreset: the final observation of env `i`, or None.
+    fn final_obs<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Option<Bound<'py, PyArray1<f32>>>> {
+        self.check_index(i)?;
+        Ok(self.inner.final_obs(i).map(|o| PyArray1::from_slice(py, o)))
+    }
+
+    /// Same-step autoreset: the final info of env `i` (a dict), or None.
+    fn final_info<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.check_index(i)?;
+        self.inner.final_info(i).map(|info| crate::env::info_dict(py, info)).transpose()
+    }
+
+    /// The info of env `i` as a dict.
+    fn info<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
+        self.check_index(i)?;
+        crate::env::info_dict(py, self.inner.info(i))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Batch(n_envs={}, threads={}, autoreset={:?})",
+            self.inner.len(),
+            self.inner.threads(),
+            self.autoreset()
+        )
+    }
+}
+
+impl PyBatch {
+    fn check_index(&self, i: usize) -> PyResult<()> {
+        if i < self.inner.len() {
+            Ok(())
+        } else {
+            Err(VortexGymError::new_err(format!("env index {i} out of range 0..{}", self.inner.len())))
+        }
+    }
+}

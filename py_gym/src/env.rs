@@ -1,0 +1,244 @@
+//! Bindings of `env_core::env`: one environment.
+
+use crate::config;
+use crate::error::{ActionError, detached, guarded, to_py};
+use env_core::env::{Env, EnvSnapshot, StepInfo};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+
+/// One vortex-sampling environment (the Rust core of `vortex_gym.VortexSamplingEnv`).
+///
+/// `Env(scenario="paper", config_path=None, overrides=None)`: `overrides` is a JSON object
+/// of config fields merged into the scenario (or the file at `config_path`).
+#[pyclass(name = "Env", module = "vortex_gym._core")]
+pub struct PyEnv {
+    pub(crate) inner: Env,
+}
+
+/// The info dict of a reset or step.
+pub fn info_dict<'py>(py: Python<'py>, info: &StepInfo) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("time", info.time)?;
+    d.set_item("decision", info.decision)?;
+    d.set_item("truth", PyArray1::from_slice(py, &info.truth))?;
+    d.set_item("map", PyArray1::from_slice(py, &info.map))?;
+    d.set_item("rho", info.rho)?;
+    d.set_item("radius", info.radius)?;
+    d.set_item("action_clipped", info.action_clipped)?;
+    d.set_item("estimate_error", info.estimate_error)?;
+    d.set_item("xi_true", info.xi_true)?;
+    d.set_item("unobservability_reward", info.unobservability_reward)?;
+    d.set_item("entropy", info.entropy)?;
+    d.set_item("entropy_drop", info.entropy_drop)?;
+    d.set_item("saturated", info.saturated)?;
+    d.set_item("clipped", info.clipped)?;
+    Ok(d)
+}
+
+/// Extracts a finite action of shape (2,) or raises `ActionError` naming the problem.
+pub fn action_of(action: &PyReadonlyArray1<'_, f64>) -> PyResult<[f64; 2]> {
+    let a = action.as_slice().map_err(|_| ActionError::new_err("action: a contiguous array is needed"))?;
+    if a.len() != 2 {
+        return Err(ActionError::new_err(format!(
+            "invalid `action`: shape ({},): allowed shape (2,) = (rho, radius) in [-1, 1]",
+            a.len()
+        )));
+    }
+    Ok([a[0], a[1]])
+}
+
+#[pymethods]
+impl PyEnv {
+    #[new]
+    #[pyo3(signature = (scenario = "paper", config_path = None, overrides = None))]
+    fn new(
+        py: Python<'_>,
+        scenario: &str,
+        config_path: Option<&str>,
+        overrides: Option<&str>,
+    ) -> PyResult<Self> {
+        let cfg = config::env_config(scenario, config_path, overrides)?;
+        let inner = detached(py, || Env::new(cfg))?;
+        Ok(Self { inner })
+    }
+
+    /// Length of the observation vector, 13 + 4 N.
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.inner.obs_dim()
+    }
+
+    /// Number of vehicles N.
+    #[getter]
+    fn n_vehicles(&self) -> usize {
+        self.inner.config().n_vehicles
+    }
+
+    /// Number of decisions per episode, T_final / T_opt.
+    #[getter]
+    fn decisions(&self) -> usize {
+        self.inner.config().decisions()
+    }
+
+    /// Whether the episode has ended.
+    #[getter]
+    fn done(&self) -> bool {
+        self.inner.is_done()
+    }
+
+    /// The config as JSON text.
+    fn config_json(&self) -> String {
+        config::to_json(self.inner.config())
+    }
+
+    /// `(low, high)` float32 arrays bounding every observation entry.
+    fn observation_bounds<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
+        let (lo, hi) = self.inner.observation_bounds();
+        (PyArray1::from_vec(py, lo), PyArray1::from_vec(py, hi))
+    }
+
+    /// Starts an episode (re-seeded when `seed` is given): `(obs, info)`.
+    #[pyo3(signature = (seed = None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<u64>,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
+        let mut obs = vec![0.0_f32; self.inner.obs_dim()];
+        let env = &mut self.inner;
+        let obs = detached(py, move || env.reset(seed, &mut obs).map(|()| obs))?;
+        Ok((PyArray1::from_vec(py, obs), info_dict(py, self.inner.info())?))
+    }
+
+    /// One decision: `(obs, reward, terminated, truncated, info)`.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyTuple>> {
+        let a = action_of(&action)?;
+        let mut obs = vec![0.0_f32; self.inner.obs_dim()];
+        let env = &mut self.inner;
+        let (obs, (reward, terminated, truncated)) =
+            detached(py, move || env.step(&a, &mut obs).map(|r| (obs, r)))?;
+        let info = info_dict(py, self.inner.info())?;
+        (PyArray1::from_vec(py, obs), reward, terminated, truncated, info).into_pyobject(py)
+    }
+
+    /// The info of the last reset or step.
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        info_dict(py, self.inner.info())
+    }
+
+    /// Vehicle states `(N, 3)`: x, y, heading θ.
+    fn states<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let rows: Vec<Vec<f64>> =
+            self.inner.closed_loop().states().iter().map(|s| vec![s.x, s.y, s.theta]).collect();
+        PyArray2::from_vec2(py, &rows).map_err(|e| crate::error::VortexGymError::new_err(e.to_string()))
+    }
+
+    /// Grid nodes of parameter axis `axis`.
+    fn grid_nodes<'py>(&self, py: Python<'py>, axis: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let f = self.inner.filter();
+        if axis >= f.shape().len() {
+            return Err(to_py(env_core::Error::config("axis", axis, format!("0..{}", f.shape().len()))));
+        }
+        Ok(PyArray1::from_slice(py, f.axis_nodes(axis)))
+    }
+
+    /// Names of the flow parameters, in the order of Ω.
+    fn param_names(&self) -> Vec<&'static str> {
+        use env_core::flow::FlowModel;
+        self.inner.closed_loop().model().params().iter().map(|p| p.name).collect()
+    }
+
+    /// The 1-D marginal posteriors, one array per parameter axis.
+    fn marginals<'py>(&self, py: Python<'py>) -> Vec<Bound<'py, PyArray1<f64>>> {
+        self.inner.filter().summary().marginals.into_iter().map(|m| PyArray1::from_vec(py, m)).collect()
+    }
+
+    /// The 2-D marginal posterior over axes `(i, j)`, shape `(n_i, n_j)`.
+    fn marginal_2d<'py>(&self, py: Python<'py>, i: usize, j: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let m = self.inner.marginal_2d(i, j).map_err(to_py)?;
+        let shape = self.inner.filter().shape();
+        let arr = PyArray1::from_vec(py, m);
+        arr.reshape([shape[i], shape[j]])
+    }
+
+    /// The flow of the env's model under parameters `omega` at `points` `(k, 2)`: `(k, 2)`.
+    fn flow_at<'py>(
+        &self,
+        py: Python<'py>,
+        omega: PyReadonlyArray1<'py, f64>,
+        points: numpy::PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        use env_core::flow::{FlowModel, Vec2};
+        let model = self.inner.closed_loop().model();
+        let omega = omega.as_slice()?;
+        model.validate(omega).map_err(|e| to_py(e.in_field("omega")))?;
+        let pts = points.as_array();
+        if pts.ncols() != 2 {
+            return Err(to_py(env_core::Error::config(
+                "points",
+                format!("{} columns", pts.ncols()),
+                "shape (k, 2)",
+            )));
+        }
+        let mut out = Vec::with_capacity(2 * pts.nrows());
+        for row in pts.rows() {
+            let f = model.velocity(omega, Vec2::new(row[0], row[1]));
+            out.push(f.x);
+            out.push(f.y);
+        }
+        PyArray1::from_vec(py, out).reshape([pts.nrows(), 2])
+    }
+
+    /// Turns recording of the trajectories on or off (from the next reset).
+    fn set_record_trajectory(&mut self, on: bool) {
+        self.inner.set_record_trajectory(on);
+    }
+
+    /// The recorded trajectories `(steps, N, 2)`, or None when recording is off.
+    fn trajectory<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray3<f32>>>> {
+        let n = self.inner.config().n_vehicles;
+        match self.inner.trajectory() {
+            None => Ok(None),
+            Some(t) => Ok(Some(PyArray1::from_slice(py, t).reshape([t.len() / (2 * n), n, 2])?)),
+        }
+    }
+
+    /// The env's full state as JSON (config, episode stream, actions).
+    fn snapshot_json(&self) -> String {
+        serde_json::to_string(&self.inner.snapshot()).expect("snapshots always serialise")
+    }
+
+    /// Rebuilds an env from `snapshot_json()` (replaying its episode).
+    #[staticmethod]
+    fn restore(py: Python<'_>, snapshot: &str) -> PyResult<Self> {
+        let snap: EnvSnapshot = serde_json::from_str(snapshot)
+            .map_err(|e| to_py(env_core::Error::Parse { format: "JSON", message: e.to_string() }))?;
+        let inner = detached(py, move || Env::restore(&snap))?;
+        Ok(Self { inner })
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        guarded(|| {
+            let py = slf.py();
+            let restore = slf.get_type().getattr("restore")?;
+            let state = slf.borrow().snapshot_json();
+            (restore, (state,)).into_pyobject(py)
+        })
+    }
+
+    fn __repr__(&self) -> String {
+        let c = self.inner.config();
+        format!(
+            "Env(n_vehicles={}, t_opt={}, t_final={}, reward={:?})",
+            c.n_vehicles, c.t_opt, c.t_final, c.reward
+        )
+    }
+}
