@@ -9,19 +9,20 @@ VPY     := $(VENV)/bin/python
 # One build profile for tests, examples and benchmarks-by-hand: release (the filter and
 # gramian tests simulate whole missions), so artifacts are built once.
 PROFILE := --release
+# One interpreter for pyo3's build script in cargo and maturin alike (no rebuild ping-pong).
+export PYO3_PYTHON := $(CURDIR)/$(VPY)
 # cargo-nextest when present, plain cargo test otherwise.
 NEXTEST := $(shell $(CARGO) nextest --version >/dev/null 2>&1 && echo yes)
 
-.PHONY: help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke bench venv fig2 clean
+.PHONY: figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-15s %s\n", $$1, $$2}'
 
-demo: venv ## The main job: simulate the paper's Fig. 2, print |c_k| every 50 s, write out/fig2.{json,png}
-	$(CARGO) run $(PROFILE) --locked -p env_core --example fig2 -- --out out/fig2.json
-	$(VPY) examples/plot_fig2.py out/fig2.json out/fig2.png
+demo: develop ## The main job: the paper mission with the planner via Python; out/mission.png
+	$(VPY) examples/mission.py --out out/mission.png
 
-test: lint rust-test doc-test examples-smoke ## Every test: fmt, clippy, Rust tests, doctests, examples
+test: lint rust-test doc-test examples-smoke py-test ## Every test: fmt, clippy, Rust tests, doctests, examples, Python suite
 	@echo "make test: all passed"
 
 lint: fmt-check clippy ## cargo fmt --check and clippy -D warnings
@@ -32,10 +33,10 @@ fmt: ## Format all Rust code
 fmt-check:
 	$(CARGO) fmt --all -- --check
 
-clippy:
+clippy: venv
 	$(CARGO) clippy --locked --workspace --all-targets -- -D warnings
 
-rust-test: ## Rust unit and integration tests (release profile)
+rust-test: venv ## Rust unit and integration tests (release profile)
 ifeq ($(NEXTEST),yes)
 	$(CARGO) nextest run --locked --workspace $(PROFILE) --no-fail-fast
 else
@@ -49,11 +50,34 @@ examples-smoke: venv ## Run every example briefly and plot its output (into targ
 	mkdir -p target/smoke
 	$(CARGO) run $(PROFILE) --locked -p env_core --example fig2 -- --duration 100 --out target/smoke/fig2.json > /dev/null
 	$(VPY) examples/plot_fig2.py target/smoke/fig2.json target/smoke/fig2.png
+	$(CARGO) run $(PROFILE) --locked -p baselines --example fig3 -- --out target/smoke/fig3.json > /dev/null
+	$(VPY) examples/plot_fig3.py --json target/smoke/fig3.json --out target/smoke/fig3.png
+	$(CARGO) run $(PROFILE) --locked -p baselines --example rollout -- --policy planner --seeds 0..1 --out target/smoke/rollout.jsonl > /dev/null
+
+develop: venv ## Build the Python package (release) into .venv
+	cd py_gym && VIRTUAL_ENV=$(CURDIR)/$(VENV) PATH=$(CURDIR)/$(VENV)/bin:$$PATH maturin develop --release --locked --quiet
+
+py-test: develop ## The Python suite (tests/python), stubs checked by mypy's stubtest
+	cd tests/python && $(CURDIR)/$(VPY) -m pytest -q -W error::UserWarning .
+	cd /tmp && $(CURDIR)/$(VPY) -m mypy.stubtest vortex_gym._core
 
 bench: ## Criterion benchmarks of the workspace
 	$(CARGO) bench --locked --workspace
 
-fig2: demo ## Alias of demo until the Python package exists
+fig2: venv ## Fig. 2: out/fig2.{json,png}
+	$(CARGO) run $(PROFILE) --locked -p env_core --example fig2 -- --out out/fig2.json
+	$(VPY) examples/plot_fig2.py out/fig2.json out/fig2.png
+
+figures: fig2 venv ## Figs. 2, 3, 5, 7, 8 under out/ (JSON + PNG)
+	$(CARGO) run $(PROFILE) --locked -p baselines --example fig3
+	$(VPY) examples/plot_fig3.py
+	$(CARGO) run $(PROFILE) --locked -p baselines --example fig5
+	$(VPY) examples/plot_fig5.py
+	$(CARGO) run $(PROFILE) --locked -p baselines --example fig78
+	$(VPY) examples/plot_fig78.py
+
+study: ## The 20-seed policy study: out/policy_study.{json,md}
+	$(CARGO) run $(PROFILE) --locked -p baselines --example policy_study
 
 venv: $(VENV)/.installed ## Python virtualenv with requirements.txt
 

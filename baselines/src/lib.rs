@@ -1,1 +1,94 @@
-//! Placeholder: built out by a later issue.
+//! # baselines
+//!
+//! Policies for the vortex-gym environment ([`env_core::env::Env`]): the paper's
+//! observability planner (DeVries, Majumdar, Paley, ICUAS 2012, Table 1) and two simple
+//! references.
+//!
+//! | type | what it does |
+//! |---|---|
+//! | [`ObservabilityPlanner`] | Table 1 / eq. (37): sweeps candidate formations `χ = (ρ, R)`, simulates the closed loop (1) from the current vehicle states over the horizon with the current MAP estimate as the nominal flow, computes the empirical gramian (21) of each and picks the smallest unobservability index `ξ` (19) (or another metric) |
+//! | [`FixedPolicy`] | always the same formation `(ρ, R)` |
+//! | [`RandomPolicy`] | a formation drawn uniformly from the action box at every decision (seeded) |
+//!
+//! Every policy implements [`Policy`]: the observation and the environment's
+//! [`AgentView`] in, an action in `[−1, 1]²` out. The view holds what an agent could know
+//! (vehicle states, the posterior and its MAP, the settings of the closed loop) and never
+//! the true flow, so no policy can read the truth: that is enforced by the types. The same
+//! trait drives the Rust rollouts (`examples/rollout.rs`, `examples/policy_study.rs`), the
+//! server and the Python package.
+//!
+//! ```
+//! use baselines::{ObservabilityPlanner, Policy};
+//! use env_core::env::{Env, EnvConfig};
+//!
+//! let mut env = Env::new(EnvConfig { t_final: 50.0, ..EnvConfig::paper() }).unwrap();
+//! let mut obs = vec![0.0; env.obs_dim()];
+//! env.reset(Some(3), &mut obs).unwrap();
+//! let mut planner = ObservabilityPlanner::paper();
+//! planner.reset(Some(3));
+//! let action = planner.act(&obs, &env.agent_view()).unwrap();
+//! let plan = planner.last_plan().unwrap();
+//! assert_eq!(plan.candidates.len(), 41); // ρ = 0, 2, …, 80 with R = 10
+//! let (_, terminated, _) = env.step(&action, &mut obs).unwrap();
+//! assert!(terminated);
+//! assert!((env.info().rho - plan.rho()).abs() < 1e-9);
+//! ```
+
+pub mod planner;
+pub mod policy;
+pub mod progress;
+
+pub use env_core::{Error, Result};
+pub use planner::{
+    CandidateResult, Horizon, Metric, ObservabilityPlanner, Plan, PlannerConfig, PlannerInput, PlannerStart,
+};
+pub use policy::{FixedPolicy, RandomPolicy, parse_policy};
+
+use env_core::env::AgentView;
+
+/// A decision rule of the environment: observation and agent view in, action out.
+///
+/// Call [`Policy::reset`] after every [`env_core::env::Env::reset`] (with the same seed) and
+/// [`Policy::act`] before every [`env_core::env::Env::step`], with the observation the
+/// environment wrote and its [`env_core::env::Env::agent_view`]. The action is in
+/// `[−1, 1]²` and maps affinely to the physical formation `(ρ, R)` within
+/// `view.action` ([`env_core::env::formation_to_action`]).
+///
+/// The trait is object safe (`Box<dyn Policy>`) and `Send`, so servers and thread pools can
+/// hold policies.
+pub trait Policy: Send {
+    /// A short name for tables and files, e.g. `planner`, `fixed:30,10`, `random:0`.
+    fn name(&self) -> String;
+
+    /// Starts an episode. With `seed` (the episode's seed), a stochastic policy re-seeds so
+    /// the episode is reproducible; deterministic policies ignore it. Default: nothing.
+    fn reset(&mut self, seed: Option<u64>) {
+        let _ = seed;
+    }
+
+    /// The action for the decision at `view.time`. `obs` is the environment's observation
+    /// vector (layout in [`env_core::env`]); `view` what the agent may know. Errors name the
+    /// cause (a formation outside the action bounds, a bad setting), never panic.
+    fn act(&mut self, obs: &[f32], view: &AgentView<'_>) -> Result<[f64; 2]>;
+
+    /// The planner's analysis behind the last action (every candidate and its gramian
+    /// metrics), for policies that plan; `None` otherwise (default).
+    fn last_plan(&self) -> Option<&Plan> {
+        None
+    }
+}
+
+impl<P: Policy + ?Sized> Policy for Box<P> {
+    fn name(&self) -> String {
+        (**self).name()
+    }
+    fn reset(&mut self, seed: Option<u64>) {
+        (**self).reset(seed);
+    }
+    fn act(&mut self, obs: &[f32], view: &AgentView<'_>) -> Result<[f64; 2]> {
+        (**self).act(obs, view)
+    }
+    fn last_plan(&self) -> Option<&Plan> {
+        (**self).last_plan()
+    }
+}

@@ -20,18 +20,39 @@ pub trait Validate {
     fn validate(&self) -> Result<()>;
 }
 
+/// A parse error whose message starts with the path of the offending key (`formation.controller:
+/// unknown variant ...`): serde's own messages name unknown keys but not where a bad value
+/// sits, so every document goes through `serde_path_to_error`.
+fn parse_error<E: std::fmt::Display>(format: &'static str, err: serde_path_to_error::Error<E>) -> Error {
+    let path = err.path().to_string();
+    let inner = err.into_inner().to_string();
+    let message = if path == "." || path.is_empty() { inner } else { format!("`{path}`: {inner}") };
+    Error::Parse { format, message }
+}
+
+/// Deserialises `de`, naming the path of the first bad key or value.
+fn deserialize<'de, T: DeserializeOwned, D>(format: &'static str, de: D) -> Result<T>
+where
+    D: serde::Deserializer<'de>,
+    D::Error: std::fmt::Display,
+{
+    serde_path_to_error::deserialize(de).map_err(|e| parse_error(format, e))
+}
+
 /// Parses and validates a TOML document.
 pub fn from_toml_str<T: DeserializeOwned + Validate>(text: &str) -> Result<T> {
-    let value: T = toml::from_str(text)
+    let de = toml::Deserializer::parse(text)
         .map_err(|e| Error::Parse { format: "TOML", message: e.message().to_string() })?;
+    let value: T = deserialize("TOML", de)?;
     value.validate()?;
     Ok(value)
 }
 
 /// Parses and validates a JSON document.
 pub fn from_json_str<T: DeserializeOwned + Validate>(text: &str) -> Result<T> {
-    let value: T =
-        serde_json::from_str(text).map_err(|e| Error::Parse { format: "JSON", message: e.to_string() })?;
+    let mut de = serde_json::Deserializer::from_str(text);
+    let value: T = deserialize("JSON", &mut de)?;
+    de.end().map_err(|e| Error::Parse { format: "JSON", message: e.to_string() })?;
     value.validate()?;
     Ok(value)
 }
@@ -64,8 +85,7 @@ pub fn with_overrides<T: Serialize + DeserializeOwned + Validate>(
     let mut value =
         serde_json::to_value(base).map_err(|e| Error::Parse { format: "JSON", message: e.to_string() })?;
     merge(&mut value, overrides);
-    let merged: T =
-        serde_json::from_value(value).map_err(|e| Error::Parse { format: "JSON", message: e.to_string() })?;
+    let merged: T = deserialize("JSON", value)?;
     merged.validate()?;
     Ok(merged)
 }

@@ -603,29 +603,43 @@ impl Env {
         self.trajectory.as_deref()
     }
 
-    /// The 2-D marginal posterior over axes `(i, j)` (`i < j`), summed over the others:
-    /// `n_i × n_j` values, row-major, summing to 1 (the panels (a)-(b) of Figs. 7-8).
-    pub fn marginal_2d(&self, i: usize, j: usize) -> Result<Vec<f64>> {
+    /// The natural log of the 2-D marginal posterior over axes `(i, j)` (`i < j`), summed
+    /// over the other axes in log space (log-sum-exp, so cells whose mass underflows in
+    /// linear space keep finite logs): `n_i × n_j` values, row-major; their `exp` sums to 1.
+    /// Panels (a)-(b) of Figs. 7-8.
+    pub fn log_marginal_2d(&self, i: usize, j: usize) -> Result<Vec<f64>> {
         let shape = self.filter.shape().to_vec();
         if !(i < j && j < shape.len()) {
             return Err(Error::config("axes", format!("({i}, {j})"), format!("i < j < {}", shape.len())));
         }
-        let mut mass = vec![0.0; self.filter.len()];
-        self.filter.posterior_into(&mut mass);
-        let mut out = vec![0.0; shape[i] * shape[j]];
-        let mut index = vec![0usize; shape.len()];
-        for p in &mass {
-            out[index[i] * shape[j] + index[j]] += p;
-            // Row-major increment, last axis fastest.
+        let mut logp = vec![0.0; self.filter.len()];
+        self.filter.log_posterior_into(&mut logp);
+        let cells = shape[i] * shape[j];
+        let cell_of = |flat: usize| {
+            let (mut rest, mut a, mut b) = (flat, 0, 0);
             for d in (0..shape.len()).rev() {
-                index[d] += 1;
-                if index[d] < shape[d] {
-                    break;
+                let k = rest % shape[d];
+                rest /= shape[d];
+                if d == i {
+                    a = k;
+                } else if d == j {
+                    b = k;
                 }
-                index[d] = 0;
             }
+            a * shape[j] + b
+        };
+        // Two passes: the maximum of each cell, then the sum of exp(l - max).
+        let mut max = vec![f64::NEG_INFINITY; cells];
+        for (flat, &l) in logp.iter().enumerate() {
+            let c = cell_of(flat);
+            max[c] = max[c].max(l);
         }
-        Ok(out)
+        let mut sum = vec![0.0; cells];
+        for (flat, &l) in logp.iter().enumerate() {
+            let c = cell_of(flat);
+            sum[c] += (l - max[c]).exp();
+        }
+        Ok(max.iter().zip(&sum).map(|(m, s)| m + s.ln()).collect())
     }
 
     /// The configuration.

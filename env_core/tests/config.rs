@@ -127,13 +127,17 @@ fn unknown_keys_are_rejected_by_name() {
 
 #[test]
 fn bad_enum_values_are_rejected() {
-    for doc in [
-        "formation = { direction = 0 }",
-        r#"formation = { controller = "theorem3" }"#,
-        r#"dynamics = { integrator = "rk45" }"#,
-        r#"flow = { model = "lamb_oseen", r_max = 30.0, v_max = 0.5, mu = 0.6 }"#,
+    for (doc, path) in [
+        ("formation = { direction = 0 }", "formation.direction"),
+        (r#"formation = { controller = "theorem3" }"#, "formation.controller"),
+        (r#"dynamics = { integrator = "rk45" }"#, "dynamics.integrator"),
+        (r#"flow = { model = "lamb_oseen", r_max = 30.0, v_max = 0.5, mu = 0.6 }"#, "flow.model"),
+        ("n_vehicles = -2", "n_vehicles"),
     ] {
-        assert!(matches!(from_toml_str::<ClosedLoopConfig>(doc), Err(Error::Parse { .. })), "{doc}");
+        let err = from_toml_str::<ClosedLoopConfig>(doc).expect_err(doc);
+        assert!(matches!(err, Error::Parse { .. }), "{doc}");
+        // The message names where the bad value sits.
+        assert!(err.to_string().contains(&format!("`{path}`")), "{doc}: {err}");
     }
 }
 

@@ -236,8 +236,10 @@ fn trajectory_and_marginals_for_rendering() {
     for (k, s) in env.closed_loop().states().iter().enumerate() {
         assert_eq!((last[2 * k], last[2 * k + 1]), (s.x as f32, s.y as f32));
     }
-    let m = env.marginal_2d(0, 2).unwrap();
-    assert_eq!(m.len(), 50 * 50);
+    let logm = env.log_marginal_2d(0, 2).unwrap();
+    assert_eq!(logm.len(), 50 * 50);
+    assert!(logm.iter().all(|l| l.is_finite()), "log space keeps underflowing cells finite");
+    let m: Vec<f64> = logm.iter().map(|l| l.exp()).collect();
     assert!((m.iter().sum::<f64>() - 1.0).abs() < 1e-9);
     // Its r_max marginal equals the filter's 1-D marginal.
     let one = &env.filter().summary().marginals[0];
@@ -245,5 +247,5 @@ fn trajectory_and_marginals_for_rendering() {
         let row: f64 = m[i * 50..(i + 1) * 50].iter().sum();
         assert!((row - one[i]).abs() < 1e-9);
     }
-    assert!(env.marginal_2d(2, 1).is_err());
+    assert!(env.log_marginal_2d(2, 1).is_err());
 }

@@ -161,9 +161,14 @@ impl PyEnv {
         self.inner.filter().summary().marginals.into_iter().map(|m| PyArray1::from_vec(py, m)).collect()
     }
 
-    /// The 2-D marginal posterior over axes `(i, j)`, shape `(n_i, n_j)`.
-    fn marginal_2d<'py>(&self, py: Python<'py>, i: usize, j: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let m = self.inner.marginal_2d(i, j).map_err(to_py)?;
+    /// The natural log of the 2-D marginal posterior over axes `(i, j)`, shape `(n_i, n_j)`.
+    fn log_marginal_2d<'py>(
+        &self,
+        py: Python<'py>,
+        i: usize,
+        j: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let m = self.inner.log_marginal_2d(i, j).map_err(to_py)?;
         let shape = self.inner.filter().shape();
         let arr = PyArray1::from_vec(py, m);
         arr.reshape([shape[i], shape[j]])

@@ -4,6 +4,7 @@
 //! `batch`, `baselines`), one error table (`error`). The bindings translate types and
 //! release the GIL; they never compute physics.
 
+mod baselines;
 mod batch;
 mod config;
 mod env;
@@ -17,6 +18,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     error::register(m)?;
     m.add_class::<env::PyEnv>()?;
     m.add_class::<batch::PyBatch>()?;
+    m.add_class::<baselines::PyPolicy>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

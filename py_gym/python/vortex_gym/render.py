@@ -25,19 +25,28 @@ def draw_mission(fig: Any, core: Any, plan: tuple[np.ndarray, np.ndarray] | None
     axes = fig.subplots(2, 2)
     labels = {"r_max": r"$r_{max}$", "v_max": r"$v_{max}$", "mu": r"$\mu$"}
     for ax, (i, j), tag in [(axes[0, 0], (0, 1), "(a)"), (axes[0, 1], (0, 2), "(b)")]:
-        m = core.marginal_2d(i, j)
-        logm = np.log10(np.maximum(m, 1e-300))
-        floor = max(logm.max() - 30.0, -300.0)
+        logm = core.log_marginal_2d(i, j) / np.log(10.0)
+        # Colour range: from the 5th percentile up, so the far tails do not wash out the rest.
+        floor = float(np.percentile(logm, 5.0))
         im = ax.pcolormesh(nodes[i], nodes[j], np.maximum(logm, floor).T, shading="nearest", cmap="viridis")
         fig.colorbar(im, ax=ax, label="log10 p")
-        ax.plot(truth[i], truth[j], "ko", ms=7, label="truth")
-        ax.plot(est[i], est[j], "o", color="magenta", ms=5, label="estimate")
+        ax.plot(truth[i], truth[j], "o", mfc="none", mec="k", mew=1.5, ms=9, label="truth")
+        ax.plot(est[i], est[j], "o", color="magenta", ms=4, label="estimate")
         ax.set_xlabel(labels.get(names[i], names[i]))
         ax.set_ylabel(labels.get(names[j], names[j]))
         ax.set_title(f"{tag} log marginal posterior")
         ax.legend(loc="upper right", fontsize=7)
 
     ax = axes[1, 0]
+    if plan is None:
+        # No plan recorded (a policy other than the planner flew): analyse the current state.
+        from . import _core
+
+        planner = _core.Policy.planner()
+        obs = np.zeros(core.obs_dim, dtype=np.float32)
+        planner.act_env(core, obs)
+        p = planner.last_plan()
+        plan = (p["rho"], p["xi"])
     if plan is not None and len(plan[0]):
         rho, xi = plan
         finite = np.isfinite(xi) & (xi > 0)
@@ -68,7 +77,7 @@ def draw_mission(fig: Any, core: Any, plan: tuple[np.ndarray, np.ndarray] | None
     for omega, colour in [(est, "0.65"), (truth, "k")]:
         f = core.flow_at(np.asarray(omega, dtype=np.float64), np.column_stack([gx.ravel(), gy.ravel()]))
         u, v = f[:, 0].reshape(gx.shape), f[:, 1].reshape(gx.shape)
-        ax.quiver(gx, gy, u, v, color=colour, scale=12, width=0.002, alpha=0.8)
+        ax.quiver(gx, gy, u, v, color=colour, scale=6, width=0.003, alpha=0.8)
     phi = np.linspace(0.0, 2 * np.pi, 300)
     ax.plot(truth[0] * np.cos(phi), truth[0] * np.sin(phi), "k--", lw=1, label=r"true $r_{max}$")
     ax.plot(est[0] * np.cos(phi), est[0] * np.sin(phi), "--", color="magenta", lw=1, label=r"estimated $r_{max}$")

@@ -33,11 +33,12 @@ class VortexVecEnv(VecEnv):
         low, high = template.observation_bounds()
         observation_space = gym.spaces.Box(low, high, dtype=np.float32)
         action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
-        super().__init__(int(num_envs), observation_space, action_space)
-        self.render_mode = None
+        # Attributes the VecEnv API reads per env (get_attr / set_attr); needed by the base
+        # constructor already (it reads "render_mode").
         self._attrs: list[dict[str, Any]] = [
-            {"render_mode": None, "scenario": scenario, "config_json": template.config_json()} for _ in range(self.num_envs)
+            {"render_mode": None, "scenario": scenario, "config_json": template.config_json()} for _ in range(int(num_envs))
         ]
+        super().__init__(int(num_envs), observation_space, action_space)
         d = self.core.obs_dim
         self._obs = np.zeros((self.num_envs, d), dtype=np.float32)
         self._rewards = np.zeros(self.num_envs, dtype=np.float64)
@@ -81,7 +82,7 @@ class VortexVecEnv(VecEnv):
 
     def _indices(self, indices: VecEnvIndices) -> Iterable[int]:
         if indices is None:
-            return range(self.num_envs)
+            return range(len(self._attrs))
         if isinstance(indices, (int, np.integer)):
             return [int(indices)]
         return list(indices)

@@ -1,0 +1,129 @@
+"""Baseline policies with stable-baselines3's ``predict`` signature.
+
+:class:`ObservabilityPlanner` is the paper's Table 1 planner: every decision it simulates
+the closed loop from the vehicles' current states over ``T_opt`` with the current estimate,
+for every candidate formation ``ρ ∈ {0, 2, …, 80}`` (``R = 10``), computes the empirical
+observability gramian (eq. 21) and picks the smallest unobservability index ``ξ``. It reads
+only the agent-side view of the env it is given (vehicle states, estimate, posterior) —
+never the truth. :class:`FixedPolicy` flies one formation; :class:`RandomPolicy` draws
+uniform actions.
+
+All three take the env they act in — a :class:`~vortex_gym.VortexSamplingEnv` (wrapped or
+not), a :class:`~vortex_gym.VortexVectorEnv` or a :class:`~vortex_gym.sb3.VortexVecEnv`
+(possibly inside ``VecMonitor`` and similar) — so that ``evaluate_policy(policy, env)`` runs
+them like trained agents::
+
+    from stable_baselines3.common.evaluation import evaluate_policy
+    env = VecMonitor(VortexVecEnv(num_envs=4))
+    evaluate_policy(ObservabilityPlanner(env), env, n_eval_episodes=8)
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+
+from . import _core
+
+__all__ = ["ObservabilityPlanner", "FixedPolicy", "RandomPolicy", "BaselinePolicy"]
+
+
+def _find_core(env: Any) -> tuple[Any, Any]:
+    """The Rust core (``_core.Env`` or ``_core.Batch``) behind ``env`` and the Python env
+    that owns it, unwrapping Gymnasium and SB3 wrappers."""
+    seen = 0
+    while env is not None and seen < 32:
+        core = getattr(env, "core", None)
+        if isinstance(core, (_core.Env, _core.Batch)):
+            return core, env
+        env = getattr(env, "venv", None) or getattr(env, "env", None) or getattr(env, "unwrapped", None)
+        seen += 1
+    raise _core.ConfigError("invalid `env`: allowed a vortex_gym env, vector env or SB3 VecEnv (possibly wrapped)")
+
+
+class BaselinePolicy:
+    """A Rust baseline policy acting on ``env``, with SB3's ``predict`` signature."""
+
+    def __init__(self, env: Any, core_policy: _core.Policy) -> None:
+        self.core_policy = core_policy
+        self._core, self._owner = _find_core(env)
+
+    @property
+    def name(self) -> str:
+        return self.core_policy.name
+
+    def reset(self, seed: int | None = None) -> None:
+        """Starts an episode (a random policy restarts its stream from ``seed``)."""
+        self.core_policy.reset(seed)
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
+        """The action(s) for the env's current state: ``(actions, None)``.
+
+        ``observation`` is ``(obs_dim,)`` for a single env or ``(num_envs, obs_dim)`` for a
+        vector env; the actions have the matching shape ``(2,)`` / ``(num_envs, 2)``.
+        The actions are float64, exactly what the Rust policy chose: a float32 cast would move
+        the formation by ~1e-7 and, the planner's ξ-versus-ρ curve being flat, change later
+        plans — Python rollouts would then no longer equal Rust ones. ``state``,
+        ``episode_start`` and ``deterministic`` are accepted for SB3 compatibility (the planner is deterministic; the random policy draws from its seeded
+        stream either way).
+        """
+        obs = np.ascontiguousarray(np.asarray(observation, dtype=np.float32))
+        if isinstance(self._core, _core.Env):
+            if obs.ndim == 2 and obs.shape[0] == 1:
+                return self.predict(obs[0])[0][None, :], None
+            action = self.core_policy.act_env(self._core, obs.reshape(-1))
+            self._record_plan()
+            return action, None
+        n = len(self._core)
+        obs = obs.reshape(n, -1)
+        actions = np.stack([self.core_policy.act_batch(self._core, i, obs[i]) for i in range(n)])
+        return actions, None
+
+    def last_plan(self) -> dict[str, Any] | None:
+        """The planner's last analysis (``rho``, ``radius``, ``xi``, ``chosen``, ...), or None."""
+        return self.core_policy.last_plan()
+
+    def _record_plan(self) -> None:
+        plan = self.core_policy.last_plan()
+        setter = getattr(self._owner, "set_plan", None)
+        if plan is not None and setter is not None:
+            setter(plan["rho"], plan["xi"])
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.name}>"
+
+
+class ObservabilityPlanner(BaselinePolicy):
+    """The paper's observability planner (Table 1) acting on ``env``.
+
+    Keyword arguments override its settings: ``rho`` (candidate centre distances, default
+    ``0, 2, …, 80``), ``radius`` (candidate radii, default ``[10]``), ``metric`` (``"xi"``
+    default, ``"condition"``, ``"trace"``, ``"det"``, ``"sigma_max"``), ``eps_fraction``,
+    ``horizon``, ``start``. Invalid values raise :class:`vortex_gym.ConfigError`.
+    """
+
+    def __init__(self, env: Any, **settings: Any) -> None:
+        config = json.dumps(settings) if settings else None
+        super().__init__(env, _core.Policy.planner(config))
+
+
+class FixedPolicy(BaselinePolicy):
+    """Always the formation ``(rho, radius)`` (physical units, inside the env's action bounds)."""
+
+    def __init__(self, env: Any, rho: float = 30.0, radius: float = 10.0) -> None:
+        super().__init__(env, _core.Policy.fixed(float(rho), float(radius)))
+
+
+class RandomPolicy(BaselinePolicy):
+    """Uniform random actions in ``[-1, 1]²``, reproducible from ``seed``."""
+
+    def __init__(self, env: Any, seed: int = 0) -> None:
+        super().__init__(env, _core.Policy.random(int(seed)))
