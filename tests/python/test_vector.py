@@ -90,3 +90,36 @@ def test_sb3_adapter_equals_single_envs_and_marks_terminal_observations():
                 assert infos[i]["TimeLimit.truncated"] is False
     assert venv.get_attr("render_mode") == [None, None]
     assert venv.env_is_wrapped(gym.Wrapper) == [False, False]
+
+
+def test_the_gil_is_released_while_rust_steps():
+    # With a 1 s switch interval a second Python thread can only run while the main thread
+    # has released the GIL itself: it runs during step() if and only if Rust released it.
+    import sys
+    import threading
+
+    venv = gym.make_vec(ID, 2, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    counter = {"n": 0}
+    stop = threading.Event()
+    started = threading.Event()
+
+    def spin():
+        started.set()
+        while not stop.is_set():
+            counter["n"] += 1
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1.0)
+    try:
+        thread = threading.Thread(target=spin, daemon=True)
+        thread.start()
+        started.wait()
+        before = counter["n"]
+        venv.step(np.zeros((2, 2)))
+        during = counter["n"] - before
+    finally:
+        stop.set()
+        sys.setswitchinterval(old)
+        thread.join()
+    assert during > 0, "no Python thread ran while Rust stepped: the GIL was held"

@@ -1,0 +1,253 @@
+//! Steps per second of the Rust environment alone: one [`Env`] or a [`Batch`] of `K` envs,
+//! for any scenario and config overrides. Prints one JSON line; `examples/bench_python.py`
+//! compares it with the same config stepped through Python.
+//!
+//! ```text
+//! cargo run --release --locked -q -p env_core --example bench_env -- \
+//!     [--scenario paper|random] [--overrides JSON] [--steps N] [--warmup W] [--repeats R] \
+//!     [--batch K --threads T] [--seed S] [--action A0,A1]
+//! ```
+//!
+//! * Seeded (`--seed`, default 0; a batch seeds env `i` with `seed + i`); the envs are built
+//!   and reset before the clock starts, then `--warmup` steps (default 2) run untimed.
+//! * One *repeat* times `--steps` env steps (default 16; a batch rounds up to whole calls of
+//!   `K` steps). Resets are **not** timed: a single env is timed in stretches between
+//!   episode ends and reset with the clock stopped; a batch (next-step autoreset) is timed
+//!   call by call, and the call after every env has ended — which only resets, stepping
+//!   nothing — runs with the clock stopped. `resets_in_timing` in the output counts envs
+//!   reset inside a timed call (0 unless the envs of a batch end at different calls).
+//! * `us_per_step` and `steps_per_s` are the median over `--repeats` (default 1); a batch
+//!   counts env steps, so `steps_per_s` is its throughput.
+
+use env_core::batch::{AutoReset, Batch};
+use env_core::config::with_overrides;
+use env_core::env::{Env, EnvConfig};
+use serde_json::{Value, json};
+use std::hint::black_box;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// ρ = 30, R = 10 under the default action bounds (the criterion bench's action).
+const ACTION: [f64; 2] = [-0.25, -5.0 / 7.0];
+
+const USAGE: &str = "usage: bench_env [--scenario paper|random] [--overrides JSON] [--steps N] \
+                     [--warmup W] [--repeats R] [--batch K] [--threads T] [--seed S] [--action A0,A1]";
+
+struct Args {
+    scenario: String,
+    overrides: Value,
+    steps: usize,
+    warmup: usize,
+    repeats: usize,
+    /// 0: a lone `Env`; K ≥ 1: a `Batch` of K envs.
+    batch: usize,
+    threads: usize,
+    seed: u64,
+    action: [f64; 2],
+}
+
+fn parse_args() -> Result<Args, String> {
+    let mut args = Args {
+        scenario: "paper".into(),
+        overrides: json!({}),
+        steps: 16,
+        warmup: 2,
+        repeats: 1,
+        batch: 0,
+        threads: 0,
+        seed: 0,
+        action: ACTION,
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        let mut value = || it.next().ok_or(format!("{flag} needs a value"));
+        let count = |v: String, name: &str| v.parse::<usize>().map_err(|e| format!("{name}: {e}"));
+        match flag.as_str() {
+            "--scenario" => args.scenario = value()?,
+            "--overrides" => {
+                args.overrides = serde_json::from_str(&value()?).map_err(|e| format!("--overrides: {e}"))?;
+            }
+            "--steps" => args.steps = count(value()?, "--steps")?,
+            "--warmup" => args.warmup = count(value()?, "--warmup")?,
+            "--repeats" => args.repeats = count(value()?, "--repeats")?,
+            "--batch" => args.batch = count(value()?, "--batch")?,
+            "--threads" => args.threads = count(value()?, "--threads")?,
+            "--seed" => args.seed = value()?.parse().map_err(|e| format!("--seed: {e}"))?,
+            "--action" => {
+                let v = value()?;
+                let parts: Vec<f64> = v
+                    .split(',')
+                    .map(|p| p.trim().parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|e| format!("--action: {e}"))?;
+                match parts[..] {
+                    [a, b] => args.action = [a, b],
+                    _ => return Err(format!("--action: two comma-separated values, got {v:?}")),
+                }
+            }
+            "-h" | "--help" => return Err(USAGE.into()),
+            other => return Err(format!("unknown argument {other}\n{USAGE}")),
+        }
+    }
+    if args.steps == 0 || args.repeats == 0 {
+        return Err("--steps and --repeats must be at least 1".into());
+    }
+    Ok(args)
+}
+
+fn median(xs: &[f64]) -> f64 {
+    let mut v = xs.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+}
+
+/// One timed repeat: (env steps, time stepping, envs reset inside the timing).
+type Repeat = (usize, Duration, usize);
+
+/// A lone env: `steps` steps, the clock stopped around every reset.
+fn run_env(env: &mut Env, obs: &mut [f32], action: &[f64; 2], steps: usize) -> Result<Repeat, String> {
+    let mut elapsed = Duration::ZERO;
+    let mut done = 0;
+    while done < steps {
+        if env.is_done() {
+            env.reset(None, obs).map_err(|e| e.to_string())?;
+        }
+        let t0 = Instant::now();
+        while done < steps {
+            let (_, terminated, truncated) = env.step(action, obs).map_err(|e| e.to_string())?;
+            black_box(&*obs);
+            done += 1;
+            if terminated || truncated {
+                break;
+            }
+        }
+        elapsed += t0.elapsed();
+    }
+    Ok((done, elapsed, 0))
+}
+
+/// Buffers of a batch step.
+struct BatchBufs {
+    actions: Vec<f64>,
+    obs: Vec<f32>,
+    rewards: Vec<f64>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+}
+
+impl BatchBufs {
+    fn step(&mut self, batch: &mut Batch) -> Result<(), String> {
+        batch
+            .step(&self.actions, &mut self.obs, &mut self.rewards, &mut self.terminated, &mut self.truncated)
+            .map_err(|e| e.to_string())?;
+        black_box(&self.obs);
+        Ok(())
+    }
+}
+
+/// A batch: calls until `steps` env steps are timed; a call where every env only resets
+/// (next-step autoreset after all ended) runs with the clock stopped.
+fn run_batch(batch: &mut Batch, bufs: &mut BatchBufs, steps: usize) -> Result<Repeat, String> {
+    let n = batch.len();
+    let (mut elapsed, mut done, mut resets) = (Duration::ZERO, 0, 0);
+    while done < steps {
+        if bufs.terminated.iter().zip(&bufs.truncated).all(|(a, b)| *a || *b) {
+            bufs.step(batch)?; // the reset-only call
+            continue;
+        }
+        let t0 = Instant::now();
+        bufs.step(batch)?;
+        elapsed += t0.elapsed();
+        let reset_here = (0..n).filter(|&i| batch.was_reset(i)).count();
+        resets += reset_here;
+        done += n - reset_here;
+    }
+    Ok((done, elapsed, resets))
+}
+
+fn run(args: &Args) -> Result<Value, String> {
+    let base = EnvConfig::named(&args.scenario).map_err(|e| e.to_string())?;
+    let cfg = with_overrides(&base, &args.overrides).map_err(|e| e.to_string())?;
+    let decisions = cfg.decisions();
+    let dt_steps = cfg.steps_per_decision();
+    let cells: usize = cfg.filter.grid.axes.iter().map(|a| a.n).product();
+    let mut repeats: Vec<Repeat> = Vec::with_capacity(args.repeats);
+    let threads;
+    if args.batch == 0 {
+        threads = 1;
+        let mut env = Env::new(cfg).map_err(|e| e.to_string())?;
+        let mut obs = vec![0.0; env.obs_dim()];
+        env.reset(Some(args.seed), &mut obs).map_err(|e| e.to_string())?;
+        if args.warmup > 0 {
+            run_env(&mut env, &mut obs, &args.action, args.warmup)?;
+        }
+        for _ in 0..args.repeats {
+            repeats.push(run_env(&mut env, &mut obs, &args.action, args.steps)?);
+        }
+    } else {
+        let n = args.batch;
+        let mut batch =
+            Batch::uniform(cfg, n, args.threads, AutoReset::NextStep).map_err(|e| e.to_string())?;
+        threads = batch.threads();
+        let mut bufs = BatchBufs {
+            actions: (0..n).flat_map(|_| args.action).collect(),
+            obs: vec![0.0; n * batch.obs_dim()],
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+        };
+        batch.reset(Some(args.seed), &mut bufs.obs).map_err(|e| e.to_string())?;
+        if args.warmup > 0 {
+            run_batch(&mut batch, &mut bufs, args.warmup * n)?;
+        }
+        for _ in 0..args.repeats {
+            repeats.push(run_batch(&mut batch, &mut bufs, args.steps)?);
+        }
+    }
+    let us: Vec<f64> = repeats.iter().map(|(s, t, _)| t.as_secs_f64() * 1e6 / *s as f64).collect();
+    let us_per_step = median(&us);
+    let k = args.batch.max(1);
+    Ok(json!({
+        "bench": if args.batch == 0 { "env" } else { "batch" },
+        "scenario": args.scenario,
+        "overrides": args.overrides,
+        "batch": args.batch,
+        "threads": threads,
+        "seed": args.seed,
+        "action": args.action,
+        "decisions_per_episode": decisions,
+        "dt_steps_per_decision": dt_steps,
+        "grid_cells": cells,
+        "warmup": args.warmup,
+        "repeats": args.repeats,
+        "steps": repeats.iter().map(|r| r.0).sum::<usize>(),
+        "seconds": repeats.iter().map(|r| r.1.as_secs_f64()).sum::<f64>(),
+        "resets_timed": false,
+        "resets_in_timing": repeats.iter().map(|r| r.2).sum::<usize>(),
+        "us_per_step": us_per_step,
+        "us_per_step_repeats": us,
+        "us_per_call": us_per_step * k as f64,
+        "steps_per_s": 1e6 / us_per_step,
+    }))
+}
+
+fn main() -> ExitCode {
+    let args = match parse_args() {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(&args) {
+        Ok(v) => {
+            println!("{v}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("bench_env: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
