@@ -22,6 +22,9 @@ use crate::error::{Error, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+/// Largest thread pool a batch accepts (0 means one thread per core).
+pub const MAX_THREADS: usize = 1024;
+
 /// When an ended env of a batch is reset.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -85,6 +88,9 @@ impl Batch {
                 ));
             }
             envs.push(Env::new(cfg).map_err(|e| e.in_env(i))?);
+        }
+        if threads > MAX_THREADS {
+            return Err(Error::config("threads", threads, format!("[0, {MAX_THREADS}] (0: one per core)")));
         }
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)

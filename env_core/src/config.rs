@@ -14,6 +14,19 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 use std::path::Path;
 
+/// Largest fleet a config accepts: far beyond the paper's 5-6 vehicles, small enough that
+/// per-vehicle buffers can never exhaust memory or overflow the observation length.
+pub const MAX_VEHICLES: usize = 10_000;
+
+/// Checks `1 ≤ n ≤ MAX_VEHICLES`.
+pub(crate) fn check_vehicles(n: usize) -> Result<()> {
+    if (1..=MAX_VEHICLES).contains(&n) {
+        Ok(())
+    } else {
+        Err(Error::config("n_vehicles", n, format!("[1, {MAX_VEHICLES}]")))
+    }
+}
+
 /// A config document that can check itself.
 pub trait Validate {
     /// Checks every field; the error names the first bad one.
@@ -249,9 +262,7 @@ impl Default for ClosedLoopConfig {
 
 impl Validate for ClosedLoopConfig {
     fn validate(&self) -> Result<()> {
-        if self.n_vehicles == 0 {
-            return Err(Error::config("n_vehicles", 0, "at least 1"));
-        }
+        check_vehicles(self.n_vehicles)?;
         self.flow.validate(true).map_err(|e| e.in_field("flow"))?;
         if let Some(est) = &self.estimate {
             if est.model() != self.flow.model() {

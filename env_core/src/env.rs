@@ -304,6 +304,12 @@ impl EnvConfig {
     }
 }
 
+/// Most `dt` steps in one decision (`t_opt / dt`): one decision must stay a bounded
+/// amount of work (1e7 steps ≈ minutes).
+pub const MAX_STEPS_PER_DECISION: usize = 10_000_000;
+/// Most decisions in one episode (`t_final / t_opt`).
+pub const MAX_DECISIONS: usize = 1_000_000;
+
 /// Whether `a` is a whole multiple of `b` (to 1e-9 relative).
 fn is_multiple(a: f64, b: f64) -> bool {
     let k = (a / b).round();
@@ -312,9 +318,7 @@ fn is_multiple(a: f64, b: f64) -> bool {
 
 impl Validate for EnvConfig {
     fn validate(&self) -> Result<()> {
-        if self.n_vehicles == 0 {
-            return Err(Error::config("n_vehicles", 0, "at least 1"));
-        }
+        crate::config::check_vehicles(self.n_vehicles)?;
         self.dynamics.validate().map_err(|e| e.in_field("dynamics"))?;
         check_range("t_opt", self.t_opt, 0.0, true, "(0, +inf), a multiple of dynamics.dt")?;
         if !is_multiple(self.t_opt, self.dynamics.dt) {
@@ -322,6 +326,13 @@ impl Validate for EnvConfig {
                 "t_opt",
                 self.t_opt,
                 format!("a multiple of dynamics.dt = {}", self.dynamics.dt),
+            ));
+        }
+        if self.steps_per_decision() > MAX_STEPS_PER_DECISION {
+            return Err(Error::config(
+                "t_opt",
+                self.t_opt,
+                format!("at most {MAX_STEPS_PER_DECISION} steps of dynamics.dt = {}", self.dynamics.dt),
             ));
         }
         check_range("t_final", self.t_final, 0.0, true, "(0, +inf), a multiple of t_opt")?;
@@ -332,7 +343,30 @@ impl Validate for EnvConfig {
                 format!("a multiple of t_opt = {}", self.t_opt),
             ));
         }
+        if self.decisions() > MAX_DECISIONS {
+            return Err(Error::config(
+                "t_final",
+                self.t_final,
+                format!("at most {MAX_DECISIONS} decisions of t_opt"),
+            ));
+        }
         self.truth.validate().map_err(|e| e.in_field("truth"))?;
+        if let TruthConfig::RandomRankine { r_max, v_max, mu } = &self.truth {
+            // The box the truth is drawn from must lie inside the prior grid (DESIGN.md).
+            for (i, (name, [lo, hi])) in
+                [("r_max", r_max), ("v_max", v_max), ("mu", mu)].into_iter().enumerate()
+            {
+                if let Some(axis) = self.filter.grid.axes.get(i) {
+                    if *lo < axis.lower || *hi > axis.upper {
+                        return Err(Error::config(
+                            format!("truth.{name}"),
+                            format!("[{lo}, {hi}]"),
+                            format!("inside the prior grid [{}, {}]", axis.lower, axis.upper),
+                        ));
+                    }
+                }
+            }
+        }
         self.filter.validate_for(&self.truth.model()).map_err(|e| e.in_field("filter"))?;
         self.start.validate(self.n_vehicles).map_err(|e| e.in_field("start"))?;
         let (b, r) = (self.action.rho, self.action.radius);
@@ -354,7 +388,10 @@ impl Validate for EnvConfig {
         self.gramian.validate().map_err(|e| e.in_field("gramian"))?;
         check_range("xi_log10_cap", self.xi_log10_cap, 0.0, true, "(0, +inf)")?;
         check_range("position_scale", self.position_scale, 0.0, true, "(0, +inf)")?;
-        check_range("position_clip", self.position_clip, 0.0, true, "(0, +inf)")?;
+        if !(self.position_clip > 0.0 && self.position_clip <= 1e6) {
+            // Beyond 1e6 the f32 observation bounds lose meaning (and overflow at 3.4e38).
+            return Err(Error::config("position_clip", self.position_clip, "(0, 1e6]"));
+        }
         Ok(())
     }
 }
@@ -438,6 +475,12 @@ pub fn formation_to_action(bounds: &ActionBounds, rho: f64, radius: f64) -> [f64
     [to_unit(rho, bounds.rho), to_unit(radius, bounds.radius)]
 }
 
+/// The span normalising a parameter's error and observation: `upper − lower`, or 1 (the
+/// parameter's own unit) for an axis of one node, whose parameter is known.
+fn axis_span(lower: f64, upper: f64) -> f64 {
+    if upper > lower { upper - lower } else { 1.0 }
+}
+
 fn push_positions(out: &mut Vec<f32>, states: &[VehicleState]) {
     for s in states {
         out.push(s.x as f32);
@@ -468,7 +511,6 @@ pub struct Env {
     positions: Vec<Vec2>,
     measurements: Vec<f64>,
     map: Vec<f64>,
-    segment_start: Vec<VehicleState>,
     prev_action: [f64; 2],
     decision: usize,
     done: bool,
@@ -503,6 +545,9 @@ pub struct EnvSnapshot {
     pub reset: bool,
     /// Actions stepped since the reset.
     pub actions: Vec<[f64; 2]>,
+    /// Whether trajectories are recorded ([`Env::set_record_trajectory`]).
+    #[serde(default)]
+    pub record_trajectory: bool,
 }
 
 impl Env {
@@ -522,8 +567,7 @@ impl Env {
         let sim = ClosedLoop::new(model, truth.clone(), truth.clone(), control, config.dynamics, states)?;
         let filter = GridFilter::new(model, &config.filter)?;
         let lo: Vec<f64> = config.filter.grid.axes.iter().map(|a| a.lower).collect();
-        let span: Vec<f64> =
-            config.filter.grid.axes.iter().map(|a| (a.upper - a.lower).max(f64::MIN_POSITIVE)).collect();
+        let span: Vec<f64> = config.filter.grid.axes.iter().map(|a| axis_span(a.lower, a.upper)).collect();
         Ok(Self {
             sim,
             filter,
@@ -532,7 +576,6 @@ impl Env {
             positions: vec![Vec2::zeros(); n],
             measurements: vec![0.0; 2 * n],
             map: truth,
-            segment_start: vec![VehicleState::default(); n],
             prev_action: [0.0; 2],
             decision: 0,
             done: false,
@@ -541,7 +584,7 @@ impl Env {
             summary: None,
             info: StepInfo::default(),
             episode_rng: rng.clone(),
-            actions: Vec::with_capacity(config.decisions()),
+            actions: Vec::with_capacity(config.decisions().min(1024)),
             trajectory: None,
             rng,
             config,
@@ -558,6 +601,7 @@ impl Env {
             rng_word_pos: [(pos >> 64) as u64, pos as u64],
             reset: !self.needs_reset,
             actions: self.actions.clone(),
+            record_trajectory: self.trajectory.is_some(),
         }
     }
 
@@ -579,6 +623,7 @@ impl Env {
         rng.set_word_pos((u128::from(snapshot.rng_word_pos[0]) << 64) | u128::from(snapshot.rng_word_pos[1]));
         env.rng = rng.clone();
         env.episode_rng = rng;
+        env.set_record_trajectory(snapshot.record_trajectory);
         if snapshot.reset {
             let mut obs = vec![0.0; env.obs_dim()];
             env.reset(None, &mut obs)?;
@@ -795,16 +840,24 @@ impl Env {
             return Err(Error::EpisodeFinished { env: None });
         }
         let ((rho, radius), action_clipped) = self.action_to_formation(action);
+
+        // ξ about the truth over the segment about to be flown: from the states at its
+        // start, with the applied χ, the controller on the true flow. Computed first, so that
+        // an error leaves the env untouched.
+        let mut start_loop = self.sim.clone();
+        start_loop.control_mut().set_formation(rho, radius);
+        start_loop.set_estimate(&self.info.truth)?;
+        start_loop.reset_states(self.sim.states(), 0.0)?;
+        let mut gcfg = self.config.gramian;
+        gcfg.horizon = self.config.t_opt;
+        let system = ClosedLoopSystem::from_loop(&start_loop, &self.info.truth, gcfg.control)?;
+        let xi = empirical_gramian(&system, &gcfg)?.metrics.xi;
+        let unobs = -(xi.log10().min(self.config.xi_log10_cap));
+
         self.sim.control_mut().set_formation(rho, radius);
-        self.segment_start.copy_from_slice(self.sim.states());
         let counters0 = self.sim.counters();
         let sigma = self.config.filter.sigma;
         let entropy_before = self.entropy;
-
-        // Segment-start loop, kept for the gramian about the truth (below).
-        let mut start_loop = self.sim.clone();
-        start_loop.set_estimate(&self.info.truth)?;
-
         for _ in 0..self.config.steps_per_decision() {
             self.sim.step();
             self.sim.true_flow_into(&mut self.measurements);
@@ -820,14 +873,6 @@ impl Env {
                 push_positions(tr, self.sim.states());
             }
         }
-
-        // ξ about the truth over the segment just flown.
-        let mut gcfg = self.config.gramian;
-        gcfg.horizon = self.config.t_opt;
-        start_loop.reset_states(&self.segment_start, 0.0)?;
-        let system = ClosedLoopSystem::from_loop(&start_loop, &self.info.truth, gcfg.control)?;
-        let xi = empirical_gramian(&system, &gcfg)?.metrics.xi;
-        let unobs = -(xi.log10().min(self.config.xi_log10_cap));
 
         let summary = self.filter.summary();
         self.entropy = summary.entropy;

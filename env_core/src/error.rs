@@ -57,7 +57,13 @@ pub enum Error {
 impl Error {
     /// A [`Error::Config`] for `field` holding `value`, with the allowed range `allowed`.
     pub fn config(field: impl Into<String>, value: impl Display, allowed: impl Into<String>) -> Self {
-        Error::Config { field: field.into(), value: value.to_string(), allowed: allowed.into() }
+        let value = value.to_string();
+        // f64's Display never uses an exponent: 1e-151 would print 150 digits.
+        let value = match value.parse::<f64>() {
+            Ok(x) if value.len() > 24 => format!("{x:e}"),
+            _ => value,
+        };
+        Error::Config { field: field.into(), value, allowed: allowed.into() }
     }
 
     /// Prefixes the field path of a [`Error::Config`] with `parent` (`v_max` → `flow.v_max`).

@@ -197,6 +197,13 @@ impl GridAxis {
         if self.lower > self.upper {
             return Err(Error::config("upper", self.upper, format!("at least lower = {}", self.lower)));
         }
+        if self.n > 1 && self.lower == self.upper {
+            return Err(Error::config(
+                "upper",
+                self.upper,
+                format!("above lower = {} when n > 1 (distinct nodes)", self.lower),
+            ));
+        }
         Ok(())
     }
 }

@@ -154,7 +154,11 @@ impl Default for GramianConfig {
 impl Validate for GramianConfig {
     fn validate(&self) -> Result<()> {
         check_range("horizon", self.horizon, 0.0, true, "(0, +inf)")?;
-        check_range("eps_fraction", self.eps_fraction, 0.0, true, "(0, +inf)")?;
+        if !(self.eps_fraction > 0.0 && self.eps_fraction <= 10.0) {
+            // A perturbation of more than 10 |Ω_i| is no longer a sensitivity (and a huge one
+            // overflows ε); 10 is far above the paper's 0.2.
+            return Err(Error::config("eps_fraction", self.eps_fraction, "(0, 10]"));
+        }
         check_range("eps_floor", self.eps_floor, 0.0, true, "(0, +inf)")?;
         Ok(())
     }

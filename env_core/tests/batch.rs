@@ -116,3 +116,9 @@ fn mixed_vehicle_counts_are_rejected() {
     let err = Batch::new(vec![EnvConfig::paper(), other], 1, AutoReset::NextStep).unwrap_err();
     assert_eq!(err.field(), Some("envs[1].n_vehicles"));
 }
+
+#[test]
+fn huge_thread_count_is_a_config_error_not_a_hang() {
+    let err = Batch::uniform(EnvConfig::paper(), 1, usize::MAX, AutoReset::NextStep).unwrap_err();
+    assert_eq!(err.field(), Some("threads"), "{err}");
+}

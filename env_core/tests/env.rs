@@ -249,3 +249,82 @@ fn trajectory_and_marginals_for_rendering() {
     }
     assert!(env.log_marginal_2d(2, 1).is_err());
 }
+
+// Regression tests of the review (one per bug, named after what broke).
+
+#[test]
+fn huge_t_final_is_a_config_error_not_an_allocation_abort() {
+    let err = Env::new(EnvConfig { t_final: 1e18, ..EnvConfig::paper() }).unwrap_err();
+    assert_eq!(err.field(), Some("t_final"), "{err}");
+}
+
+#[test]
+fn huge_fleet_is_a_config_error_not_an_overflow() {
+    for n in [10_001, 1 << 62] {
+        let err = Env::new(EnvConfig { n_vehicles: n, ..EnvConfig::paper() }).unwrap_err();
+        assert_eq!(err.field(), Some("n_vehicles"), "{err}");
+    }
+}
+
+#[test]
+fn huge_t_opt_is_a_config_error_before_any_step() {
+    let err = Env::new(EnvConfig { t_opt: 2e8, t_final: 2e8, ..EnvConfig::paper() }).unwrap_err();
+    assert_eq!(err.field(), Some("t_opt"), "{err}");
+}
+
+#[test]
+fn overflowing_eps_fraction_is_a_config_error_not_a_failing_step() {
+    let mut cfg = EnvConfig::paper();
+    cfg.gramian.eps_fraction = 1e308;
+    let err = Env::new(cfg).unwrap_err();
+    assert_eq!(err.field(), Some("gramian.eps_fraction"), "{err}");
+}
+
+#[test]
+fn one_node_axis_gives_a_finite_error_and_reward() {
+    use env_core::filter::GridAxis;
+    let mut cfg = EnvConfig::paper();
+    cfg.filter.grid.axes[0] = GridAxis::new(30.0, 30.0, 1);
+    let mut env = Env::new(cfg).unwrap();
+    let mut obs = vec![0.0; env.obs_dim()];
+    env.reset(Some(0), &mut obs).unwrap();
+    assert!(env.info().estimate_error.is_finite());
+    let (r, _, _) = env.step(&action_for(30.0, 10.0), &mut obs).unwrap();
+    assert!(r.is_finite() && obs.iter().all(|o| o.is_finite()));
+    // n > 1 nodes on a zero-width axis are all the same node: rejected by name.
+    let mut cfg = EnvConfig::paper();
+    cfg.filter.grid.axes[0] = GridAxis::new(30.0, 30.0, 5);
+    assert_eq!(Env::new(cfg).unwrap_err().field(), Some("filter.grid.axes[0].upper"));
+}
+
+#[test]
+fn huge_position_clip_is_a_config_error_not_an_infinite_bound() {
+    let err = Env::new(EnvConfig { position_clip: 1e39, ..EnvConfig::paper() }).unwrap_err();
+    assert_eq!(err.field(), Some("position_clip"));
+}
+
+#[test]
+fn random_truth_box_outside_the_prior_grid_is_rejected() {
+    use env_core::env::TruthConfig;
+    let truth = TruthConfig::RandomRankine { r_max: [1000.0, 1000.0], v_max: [0.2, 0.5], mu: [0.2, 1.0] };
+    let err = Env::new(EnvConfig { truth, ..EnvConfig::paper() }).unwrap_err();
+    assert_eq!(err.field(), Some("truth.r_max"), "{err}");
+}
+
+#[test]
+fn snapshot_keeps_trajectory_recording() {
+    let mut env = Env::new(EnvConfig::paper()).unwrap();
+    env.set_record_trajectory(true);
+    let mut obs = vec![0.0; env.obs_dim()];
+    env.reset(Some(1), &mut obs).unwrap();
+    let copy = Env::restore(&env.snapshot()).unwrap();
+    assert_eq!(copy.trajectory().map(<[f32]>::len), env.trajectory().map(<[f32]>::len));
+}
+
+#[test]
+fn tiny_values_print_compactly_in_errors() {
+    let mut cfg = EnvConfig::paper();
+    cfg.filter.sigma = [1e-200, 0.1];
+    let msg = Env::new(cfg).unwrap_err().to_string();
+    assert!(msg.contains("1e-200") && msg.len() < 200, "{msg}");
+}

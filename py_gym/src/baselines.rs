@@ -63,8 +63,7 @@ impl PyPolicy {
             Some(text) => {
                 let value: serde_json::Value = serde_json::from_str(text)
                     .map_err(|e| to_py(env_core::Error::Parse { format: "JSON", message: e.to_string() }))?;
-                env_core::config::with_overrides(&PlannerConfig::paper(), &value)
-                    .map_err(|e| to_py(e.in_field("planner")))?
+                env_core::config::with_overrides(&PlannerConfig::paper(), &value).map_err(to_py)?
             }
         };
         let planner = ObservabilityPlanner::new(cfg).map_err(to_py)?;

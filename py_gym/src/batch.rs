@@ -5,7 +5,10 @@ use crate::config;
 use crate::error::{VortexGymError, detached, to_py};
 use env_core::batch::{AutoReset, Batch};
 use env_core::env::StepInfo;
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray1, PyReadwriteArray2};
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray, PyReadwriteArray1,
+    PyReadwriteArray2, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -18,10 +21,18 @@ pub struct PyBatch {
     pub(crate) inner: Batch,
 }
 
-fn contiguous<'a, T>(slice: Result<&'a mut [T], numpy::AsSliceError>, field: &str) -> PyResult<&'a mut [T]> {
-    slice.map_err(|_| {
-        to_py(env_core::Error::config(field, "a non-contiguous array", "a C-contiguous numpy array"))
-    })
+/// The buffer of a writable array, which must be C-contiguous: `as_slice_mut` also accepts
+/// Fortran order, whose flat layout would silently transpose rows and columns.
+fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    array: &'a mut PyReadwriteArray<'_, T, D>,
+    field: &str,
+) -> PyResult<&'a mut [T]> {
+    let bad =
+        || to_py(env_core::Error::config(field, "a non-C-contiguous array", "a C-contiguous numpy array"));
+    if !array.is_c_contiguous() {
+        return Err(bad());
+    }
+    array.as_slice_mut().map_err(|_| bad())
 }
 
 /// Vectorised infos: every field of `StepInfo` as an array over the envs `idx`.
@@ -108,7 +119,7 @@ impl PyBatch {
         mut obs: PyReadwriteArray2<'_, f32>,
         seed: Option<u64>,
     ) -> PyResult<()> {
-        let obs = contiguous(obs.as_slice_mut(), "obs")?;
+        let obs = contiguous(&mut obs, "obs")?;
         let batch = &mut self.inner;
         detached(py, move || batch.reset(seed, obs))
     }
@@ -124,13 +135,21 @@ impl PyBatch {
         mut terminated: PyReadwriteArray1<'_, bool>,
         mut truncated: PyReadwriteArray1<'_, bool>,
     ) -> PyResult<()> {
-        let actions = actions.as_slice().map_err(|_| {
-            to_py(env_core::Error::config("actions", "a non-contiguous array", "a C-contiguous (n, 2) array"))
-        })?;
-        let obs = contiguous(obs.as_slice_mut(), "obs")?;
-        let rewards = contiguous(rewards.as_slice_mut(), "rewards")?;
-        let terminated = contiguous(terminated.as_slice_mut(), "terminated")?;
-        let truncated = contiguous(truncated.as_slice_mut(), "truncated")?;
+        let bad_actions = || {
+            to_py(env_core::Error::config(
+                "actions",
+                "a non-C-contiguous array",
+                "a C-contiguous (n, 2) array",
+            ))
+        };
+        if !actions.is_c_contiguous() {
+            return Err(bad_actions());
+        }
+        let actions = actions.as_slice().map_err(|_| bad_actions())?;
+        let obs = contiguous(&mut obs, "obs")?;
+        let rewards = contiguous(&mut rewards, "rewards")?;
+        let terminated = contiguous(&mut terminated, "terminated")?;
+        let truncated = contiguous(&mut truncated, "truncated")?;
         let batch = &mut self.inner;
         detached(py, move || batch.step(actions, obs, rewards, terminated, truncated))
     }

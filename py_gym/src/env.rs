@@ -184,7 +184,7 @@ impl PyEnv {
         use env_core::flow::{FlowModel, Vec2};
         let model = self.inner.closed_loop().model();
         let omega = omega.as_slice()?;
-        model.validate(omega).map_err(|e| to_py(e.in_field("omega")))?;
+        model.validate(omega).map_err(to_py)?;
         let pts = points.as_array();
         if pts.ncols() != 2 {
             return Err(to_py(env_core::Error::config(

@@ -20,12 +20,12 @@ them like trained agents::
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 import numpy as np
 
 from . import _core
+from .envs import check_seed, config_overrides
 
 __all__ = ["ObservabilityPlanner", "FixedPolicy", "RandomPolicy", "BaselinePolicy"]
 
@@ -56,7 +56,7 @@ class BaselinePolicy:
 
     def reset(self, seed: int | None = None) -> None:
         """Starts an episode (a random policy restarts its stream from ``seed``)."""
-        self.core_policy.reset(seed)
+        self.core_policy.reset(check_seed(seed))
 
     def predict(
         self,
@@ -75,15 +75,22 @@ class BaselinePolicy:
         ``episode_start`` and ``deterministic`` are accepted for SB3 compatibility (the planner is deterministic; the random policy draws from its seeded
         stream either way).
         """
-        obs = np.ascontiguousarray(np.asarray(observation, dtype=np.float32))
+        try:
+            obs = np.ascontiguousarray(np.asarray(observation, dtype=np.float32))
+        except (TypeError, ValueError) as err:
+            raise _core.VortexGymError(f"invalid `observation`: {err}") from None
+        d = self._core.obs_dim
         if isinstance(self._core, _core.Env):
-            if obs.ndim == 2 and obs.shape[0] == 1:
+            if obs.shape == (1, d):
                 return self.predict(obs[0])[0][None, :], None
-            action = self.core_policy.act_env(self._core, obs.reshape(-1))
+            if obs.shape != (d,):
+                raise _core.VortexGymError(f"invalid `observation`: shape {obs.shape}: allowed ({d},) or (1, {d})")
+            action = self.core_policy.act_env(self._core, obs)
             self._record_plan()
             return action, None
         n = len(self._core)
-        obs = obs.reshape(n, -1)
+        if obs.shape != (n, d):
+            raise _core.VortexGymError(f"invalid `observation`: shape {obs.shape}: allowed ({n}, {d})")
         actions = np.stack([self.core_policy.act_batch(self._core, i, obs[i]) for i in range(n)])
         return actions, None
 
@@ -111,7 +118,7 @@ class ObservabilityPlanner(BaselinePolicy):
     """
 
     def __init__(self, env: Any, **settings: Any) -> None:
-        config = json.dumps(settings) if settings else None
+        config = config_overrides(settings)
         super().__init__(env, _core.Policy.planner(config))
 
 
@@ -126,4 +133,4 @@ class RandomPolicy(BaselinePolicy):
     """Uniform random actions in ``[-1, 1]²``, reproducible from ``seed``."""
 
     def __init__(self, env: Any, seed: int = 0) -> None:
-        super().__init__(env, _core.Policy.random(int(seed)))
+        super().__init__(env, _core.Policy.random(check_seed(seed) or 0))

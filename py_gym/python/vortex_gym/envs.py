@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -12,23 +13,53 @@ from gymnasium import spaces
 from . import _core
 from ._core import ActionError
 
-__all__ = ["VortexSamplingEnv", "make_core_env", "config_overrides"]
+__all__ = ["VortexSamplingEnv", "make_core_env", "config_overrides", "check_seed"]
 
 PARAM_NAMES = ("r_max", "v_max", "mu")
+
+
+def _plain(value: Any, path: str) -> Any:
+    """``value`` as plain JSON data (numpy scalars and arrays converted); a non-finite float
+    or an unsupported type raises :class:`ConfigError` naming its dotted ``path``."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v, f"{path}.{k}" if path else str(k)) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, f"{path}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if value is None or isinstance(value, (bool, str, int)):
+        return value
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise _core.ConfigError(f"invalid `{path}` = {value}: allowed a finite number")
+        return value
+    raise _core.ConfigError(f"invalid `{path}` = {value!r}: allowed a number, string, bool, list or dict")
 
 
 def config_overrides(kwargs: dict[str, Any]) -> str | None:
     """The JSON object of config fields given as keyword arguments (None when empty).
 
-    Nested fields are given as dicts, e.g. ``dynamics={"dt": 0.05}``; unknown keys raise
-    :class:`vortex_gym.ConfigError` naming the key.
+    Nested fields are given as dicts, e.g. ``dynamics={"dt": 0.05}``; numpy scalars and
+    arrays are accepted. Unknown keys and bad values raise :class:`vortex_gym.ConfigError`
+    naming the field.
     """
     if not kwargs:
         return None
-    try:
-        return json.dumps(kwargs, allow_nan=True)
-    except TypeError as err:
-        raise _core.ConfigError(f"config keyword arguments must be JSON-like values: {err}") from None
+    return json.dumps(_plain(kwargs, ""), allow_nan=False)
+
+
+def check_seed(seed: Any, field: str = "seed") -> int | None:
+    """``seed`` as an int in ``[0, 2**64)`` (or None), else :class:`ConfigError` naming it."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise _core.ConfigError(f"invalid `{field}` = {seed!r}: allowed None or an integer in [0, 2**64)")
+    seed = int(seed)
+    if not 0 <= seed < 2**64:
+        raise _core.ConfigError(f"invalid `{field}` = {seed}: allowed None or an integer in [0, 2**64)")
+    return seed
 
 
 def make_core_env(scenario: str = "paper", config: str | None = None, **kwargs: Any) -> _core.Env:
@@ -172,6 +203,7 @@ class VortexSamplingEnv(gym.Env):
     # Gymnasium API ---------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        seed = check_seed(seed)
         super().reset(seed=seed)
         obs, info = self.core.reset(seed)
         self._last_plan = None

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 from typing import Any, Iterable, Sequence
 
-import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from . import _core
-from ._core import ActionError
-from .envs import make_core_env
+from .envs import check_seed
+from .vector import BatchBuffers
 
 __all__ = ["VortexVecEnv"]
 
@@ -19,63 +18,60 @@ class VortexVecEnv(VecEnv):
     """``num_envs`` vortex-sampling envs in Rust threads, as a stable-baselines3 ``VecEnv``.
 
     Finished envs reset within the same step (SB3's convention): ``infos[i]`` then carries
-    ``"terminal_observation"`` and ``"TimeLimit.truncated"``. ``seed(s)`` seeds env ``i``
-    with ``s + i`` at the next ``reset()``, like SB3's own vector envs. Keyword arguments are
-    those of :class:`vortex_gym.VortexSamplingEnv` (``scenario``, ``config``, any
-    ``EnvConfig`` field) plus ``threads`` (0 = one per core).
+    ``"terminal_observation"``, and every info carries ``"TimeLimit.truncated"`` like
+    ``DummyVecEnv``'s; ``reset_infos`` holds the reset info of each env's current episode.
+    ``seed(s)`` seeds env ``i`` with ``s + i`` at the next ``reset()``, like SB3's own vector
+    envs. Keyword arguments are those of :class:`vortex_gym.VortexSamplingEnv` (``scenario``,
+    ``config``, any ``EnvConfig`` field) plus ``threads`` (0 = one per core).
     """
 
     def __init__(self, num_envs: int = 4, scenario: str = "paper", threads: int = 0, config: str | None = None, **kwargs: Any):
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise _core.ConfigError(f"invalid `num_envs` = {num_envs!r}: allowed an integer >= 1")
-        template = make_core_env(scenario, config, **kwargs)
-        self.core = _core.Batch([template.config_json()] * int(num_envs), int(threads), "same_step")
-        low, high = template.observation_bounds()
-        observation_space = gym.spaces.Box(low, high, dtype=np.float32)
-        action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self._buf = BatchBuffers(num_envs, scenario, config, threads, "same_step", kwargs)
+        self.core = self._buf.core
         # Attributes the VecEnv API reads per env (get_attr / set_attr); needed by the base
         # constructor already (it reads "render_mode").
         self._attrs: list[dict[str, Any]] = [
-            {"render_mode": None, "scenario": scenario, "config_json": template.config_json()} for _ in range(int(num_envs))
+            {"render_mode": None, "scenario": scenario, "config_json": self._buf.config_json}
+            for _ in range(self._buf.num_envs)
         ]
-        super().__init__(int(num_envs), observation_space, action_space)
-        d = self.core.obs_dim
-        self._obs = np.zeros((self.num_envs, d), dtype=np.float32)
-        self._rewards = np.zeros(self.num_envs, dtype=np.float64)
-        self._terminated = np.zeros(self.num_envs, dtype=np.bool_)
-        self._truncated = np.zeros(self.num_envs, dtype=np.bool_)
+        super().__init__(self._buf.num_envs, self._buf.single_observation_space, self._buf.single_action_space)
         self._actions: np.ndarray | None = None
 
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        if seed is not None:
+            check_seed(seed)
+            check_seed(int(seed) + self.num_envs - 1, "seed + num_envs - 1")
+        return super().seed(seed)
+
     def reset(self) -> np.ndarray:
-        seeds = getattr(self, "_seeds", [None] * self.num_envs)
-        seed = seeds[0] if seeds and seeds[0] is not None else None
-        self.core.reset(self._obs, None if seed is None else int(seed))
+        seed = self._seeds[0] if self._seeds and self._seeds[0] is not None else None
+        self.core.reset(self._buf.obs, check_seed(seed))
         self._reset_seeds()
-        self.reset_infos = [{} for _ in range(self.num_envs)]
-        return self._obs.copy()
+        self.reset_infos = [self.core.info(i) for i in range(self.num_envs)]
+        return self._buf.obs.copy()
 
     def step_async(self, actions: np.ndarray) -> None:
-        try:
-            a = np.ascontiguousarray(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 2))
-        except (TypeError, ValueError) as err:
-            raise ActionError(f"invalid `actions`: {err}: allowed shape ({self.num_envs}, 2)") from None
-        self._actions = a
+        self._actions = self._buf.actions(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
             raise _core.VortexGymError("step_wait() without step_async()")
         actions, self._actions = self._actions, None
-        self.core.step(actions, self._obs, self._rewards, self._terminated, self._truncated)
+        b = self._buf
+        b.step(actions)
         ended = self.core.final_mask()
         infos: list[dict[str, Any]] = []
         for i in range(self.num_envs):
-            info = dict(self.core.final_info(i)) if ended[i] else dict(self.core.info(i))
             if ended[i]:
+                info = self.core.final_info(i)
                 info["terminal_observation"] = self.core.final_obs(i)
-                info["TimeLimit.truncated"] = bool(self._truncated[i] and not self._terminated[i])
+                self.reset_infos[i] = self.core.info(i)
+            else:
+                info = self.core.info(i)
+            info["TimeLimit.truncated"] = bool(b.truncated[i] and not b.terminated[i])
             infos.append(info)
-        dones = self._terminated | self._truncated
-        return self._obs.copy(), self._rewards.astype(np.float32), dones.copy(), infos
+        dones = b.terminated | b.truncated
+        return b.obs.copy(), b.rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
         pass

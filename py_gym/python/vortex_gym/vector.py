@@ -11,9 +11,9 @@ from gymnasium.vector.utils import batch_space
 
 from . import _core
 from ._core import ActionError
-from .envs import make_core_env
+from .envs import check_seed, make_core_env
 
-__all__ = ["VortexVectorEnv"]
+__all__ = ["VortexVectorEnv", "BatchBuffers"]
 
 _MODES = {AutoresetMode.NEXT_STEP: "next_step", AutoresetMode.SAME_STEP: "same_step"}
 
@@ -28,12 +28,55 @@ def _mode_of(mode: Any) -> AutoresetMode:
     raise _core.ConfigError(f"invalid `autoreset_mode` = {mode!r}: allowed AutoresetMode.NEXT_STEP or SAME_STEP")
 
 
-def _with_masks(infos: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
+def _with_masks(infos: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Gymnasium's vectorised infos: every key with its ``_key`` mask. The mask is False where
+    a float value is NaN, the documented placeholder of fields that do not exist yet (``rho``,
+    ``radius``, ``xi_true``, ``unobservability_reward`` after a reset)."""
     out: dict[str, Any] = {}
     for key, value in infos.items():
         out[key] = value
-        out[f"_{key}"] = mask.copy()
+        if value.dtype.kind == "f" and value.ndim == 1:
+            out[f"_{key}"] = ~np.isnan(value)
+        else:
+            out[f"_{key}"] = np.ones(len(value), dtype=np.bool_)
     return out
+
+
+class BatchBuffers:
+    """A Rust batch of ``num_envs`` copies of one validated config, its spaces and the
+    preallocated arrays Rust writes into: the common core of the Gymnasium vector env and
+    the SB3 adapter."""
+
+    def __init__(self, num_envs: Any, scenario: str, config: str | None, threads: Any, autoreset: str, kwargs: dict[str, Any]):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or not 1 <= num_envs <= 100_000:
+            raise _core.ConfigError(f"invalid `num_envs` = {num_envs!r}: allowed an integer in [1, 100000]")
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
+            raise _core.ConfigError(f"invalid `threads` = {threads!r}: allowed an integer >= 0 (0: one per core)")
+        template = make_core_env(scenario, config, **kwargs)
+        self.config_json = template.config_json()
+        self.core = _core.Batch([self.config_json] * int(num_envs), int(threads), autoreset)
+        self.num_envs = int(num_envs)
+        low, high = template.observation_bounds()
+        self.single_observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        d = self.core.obs_dim
+        self.obs = np.zeros((self.num_envs, d), dtype=np.float32)
+        self.rewards = np.zeros(self.num_envs, dtype=np.float64)
+        self.terminated = np.zeros(self.num_envs, dtype=np.bool_)
+        self.truncated = np.zeros(self.num_envs, dtype=np.bool_)
+
+    def actions(self, actions: Any) -> np.ndarray:
+        """``actions`` as a C-contiguous float64 ``(num_envs, 2)`` array, or ActionError."""
+        try:
+            a = np.ascontiguousarray(np.asarray(actions, dtype=np.float64))
+        except (TypeError, ValueError) as err:
+            raise ActionError(f"invalid `actions`: {err}: allowed a float array of shape ({self.num_envs}, 2)") from None
+        if a.shape != (self.num_envs, 2):
+            raise ActionError(f"invalid `actions`: shape {a.shape}: allowed shape ({self.num_envs}, 2)")
+        return a
+
+    def step(self, actions: Any) -> None:
+        self.core.step(self.actions(actions), self.obs, self.rewards, self.terminated, self.truncated)
 
 
 class VortexVectorEnv(gym.vector.VectorEnv):
@@ -61,49 +104,38 @@ class VortexVectorEnv(gym.vector.VectorEnv):
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise _core.ConfigError(f"invalid `num_envs` = {num_envs!r}: allowed an integer >= 1")
         if render_mode is not None:
             raise _core.ConfigError("invalid `render_mode` for the vector env: allowed None (render single envs)")
+        if kwargs.get("observation", "vector") != "vector":
+            raise _core.ConfigError("invalid `observation` for the vector env: allowed 'vector' (dict observations: single envs)")
+        kwargs.pop("observation", None)
         mode = _mode_of(autoreset_mode)
-        template = make_core_env(scenario, config, **kwargs)
-        self.core = _core.Batch([template.config_json()] * int(num_envs), int(threads), _MODES[mode])
-        self.num_envs = int(num_envs)
+        self._buf = BatchBuffers(num_envs, scenario, config, threads, _MODES[mode], kwargs)
+        self.core = self._buf.core
+        self.num_envs = self._buf.num_envs
         self.copy = copy
         self.render_mode = None
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
-        low, high = template.observation_bounds()
-        self.single_observation_space = gym.spaces.Box(low, high, dtype=np.float32)
-        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.single_observation_space = self._buf.single_observation_space
+        self.single_action_space = self._buf.single_action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        d = self.core.obs_dim
-        self._obs = np.zeros((self.num_envs, d), dtype=np.float32)
-        self._rewards = np.zeros(self.num_envs, dtype=np.float64)
-        self._terminated = np.zeros(self.num_envs, dtype=np.bool_)
-        self._truncated = np.zeros(self.num_envs, dtype=np.bool_)
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
-        if seed is not None and not isinstance(seed, (int, np.integer)):
-            seeds = list(seed)
-            if len(seeds) != self.num_envs or any(s != seeds[0] + i for i, s in enumerate(seeds)):
+        if isinstance(seed, (list, tuple, np.ndarray)):
+            seeds = [check_seed(s) for s in seed]
+            if len(seeds) != self.num_envs or None in seeds or any(s != seeds[0] + i for i, s in enumerate(seeds)):
                 raise _core.ConfigError("invalid `seed` list: allowed an int s (env i gets s + i) or [s, s+1, ...]")
             seed = seeds[0]
+        seed = check_seed(seed)
         if seed is not None:
-            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(int(seed))
-        self.core.reset(self._obs, None if seed is None else int(seed))
-        mask = np.ones(self.num_envs, dtype=np.bool_)
-        return self._out(self._obs), _with_masks(self.core.infos(), mask)
+            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
+        self.core.reset(self._buf.obs, seed)
+        return self._out(self._buf.obs), _with_masks(self.core.infos())
 
     def step(self, actions: Any):
-        try:
-            a = np.ascontiguousarray(np.asarray(actions, dtype=np.float64))
-        except (TypeError, ValueError) as err:
-            raise ActionError(f"invalid `actions`: {err}: allowed a float array of shape ({self.num_envs}, 2)") from None
-        if a.shape != (self.num_envs, 2):
-            raise ActionError(f"invalid `actions`: shape {a.shape}: allowed shape ({self.num_envs}, 2)")
-        self.core.step(a, self._obs, self._rewards, self._terminated, self._truncated)
-        infos = _with_masks(self.core.infos(), np.ones(self.num_envs, dtype=np.bool_))
+        self._buf.step(actions)
+        infos = _with_masks(self.core.infos())
         if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP:
             ended = self.core.final_mask()
             if ended.any():
@@ -126,13 +158,8 @@ class VortexVectorEnv(gym.vector.VectorEnv):
                     final_info[f"_{key}"] = ended.copy()
                 infos["final_info"] = final_info
                 infos["_final_info"] = ended.copy()
-        return (
-            self._out(self._obs),
-            self._out(self._rewards),
-            self._out(self._terminated),
-            self._out(self._truncated),
-            infos,
-        )
+        b = self._buf
+        return self._out(b.obs), self._out(b.rewards), self._out(b.terminated), self._out(b.truncated), infos
 
     def _out(self, arr: np.ndarray) -> np.ndarray:
         return arr.copy() if self.copy else arr
