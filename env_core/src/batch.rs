@@ -37,6 +37,47 @@ pub enum AutoReset {
     SameStep,
 }
 
+/// One env's part of [`Batch::step`], with the autoreset of `mode`.
+#[allow(clippy::too_many_arguments)]
+fn step_one(
+    mode: AutoReset,
+    i: usize,
+    env: &mut Env,
+    slot: &mut Slot,
+    action: &[f64],
+    row: &mut [f32],
+    final_row: &mut [f32],
+    (reward, term, trunc): (&mut f64, &mut bool, &mut bool),
+) -> Result<()> {
+    slot.was_reset = false;
+    slot.has_final = false;
+    if mode == AutoReset::NextStep && slot.pending {
+        slot.pending = false;
+        slot.was_reset = true;
+        *reward = 0.0;
+        *term = false;
+        *trunc = false;
+        return env.reset(None, row).map_err(|e| e.in_env(i));
+    }
+    let (r, te, tr) = env.step(action, row).map_err(|e| e.in_env(i))?;
+    *reward = r;
+    *term = te;
+    *trunc = tr;
+    if te || tr {
+        match mode {
+            AutoReset::NextStep => slot.pending = true,
+            AutoReset::SameStep => {
+                final_row.copy_from_slice(row);
+                slot.final_info.clone_from(env.info());
+                slot.has_final = true;
+                slot.was_reset = true;
+                env.reset(None, row).map_err(|e| e.in_env(i))?;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Per-env bookkeeping of the autoreset.
 #[derive(Clone, Debug, Default)]
 struct Slot {
@@ -195,6 +236,24 @@ impl Batch {
         let d = self.obs_dim;
         let mode = self.autoreset;
         let Self { envs, slots, final_obs, pool, .. } = self;
+        if n == 1 || pool.current_num_threads() == 1 {
+            // On the calling thread: a hand-off to an idle pool worker costs more than a
+            // small env's step (tens of µs of wake-up) and gains nothing.
+            for i in 0..n {
+                let row = i * d..(i + 1) * d;
+                step_one(
+                    mode,
+                    i,
+                    &mut envs[i],
+                    &mut slots[i],
+                    &actions[2 * i..2 * i + 2],
+                    &mut obs[row.clone()],
+                    &mut final_obs[row],
+                    (&mut rewards[i], &mut terminated[i], &mut truncated[i]),
+                )?;
+            }
+            return Ok(());
+        }
         pool.install(|| {
             (
                 envs.par_iter_mut(),
@@ -209,33 +268,7 @@ impl Batch {
                 .enumerate()
                 .try_for_each(
                     |(i, (env, slot, action, row, final_row, reward, (term, trunc)))| {
-                        slot.was_reset = false;
-                        slot.has_final = false;
-                        if mode == AutoReset::NextStep && slot.pending {
-                            slot.pending = false;
-                            slot.was_reset = true;
-                            *reward = 0.0;
-                            *term = false;
-                            *trunc = false;
-                            return env.reset(None, row).map_err(|e| e.in_env(i));
-                        }
-                        let (r, te, tr) = env.step(action, row).map_err(|e| e.in_env(i))?;
-                        *reward = r;
-                        *term = te;
-                        *trunc = tr;
-                        if te || tr {
-                            match mode {
-                                AutoReset::NextStep => slot.pending = true,
-                                AutoReset::SameStep => {
-                                    final_row.copy_from_slice(row);
-                                    slot.final_info.clone_from(env.info());
-                                    slot.has_final = true;
-                                    slot.was_reset = true;
-                                    env.reset(None, row).map_err(|e| e.in_env(i))?;
-                                }
-                            }
-                        }
-                        Ok(())
+                        step_one(mode, i, env, slot, action, row, final_row, (reward, term, trunc))
                     },
                 )
         })

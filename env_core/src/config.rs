@@ -92,7 +92,10 @@ pub fn with_overrides<T: Serialize + DeserializeOwned + Validate>(
     base: &T,
     overrides: &serde_json::Value,
 ) -> Result<T> {
-    if !(overrides.is_object() || overrides.is_null()) {
+    // JSON `null` (e.g. from a client) means no overrides.
+    let empty = serde_json::Value::Object(serde_json::Map::new());
+    let overrides = if overrides.is_null() { &empty } else { overrides };
+    if !overrides.is_object() {
         return Err(Error::config("overrides", overrides, "a JSON object of config fields"));
     }
     let mut value =

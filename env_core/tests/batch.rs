@@ -58,8 +58,14 @@ fn env_i_of_a_batch_equals_a_lone_env_seeded_s_plus_i() {
     ];
     let steps = 8;
     let seed = 100;
-    for mode in [AutoReset::NextStep, AutoReset::SameStep] {
-        let mut batch = Batch::new(configs.clone(), 2, mode).unwrap();
+    // threads = 1 steps on the calling thread, 2 on the pool: both must agree bit for bit.
+    for (mode, threads) in [
+        (AutoReset::NextStep, 2),
+        (AutoReset::SameStep, 2),
+        (AutoReset::SameStep, 1),
+        (AutoReset::NextStep, 1),
+    ] {
+        let mut batch = Batch::new(configs.clone(), threads, mode).unwrap();
         let (n, d) = (batch.len(), batch.obs_dim());
         let mut obs = vec![0.0; n * d];
         let (mut rew, mut term, mut trunc) = (vec![0.0; n], vec![false; n], vec![false; n]);

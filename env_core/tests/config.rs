@@ -162,3 +162,9 @@ fn overrides_merge_deeply_and_switch_variants() {
     assert_eq!(err.field(), Some("flow.v_max"));
     assert!(with_overrides(&base, &json!([1, 2])).is_err());
 }
+
+#[test]
+fn null_overrides_mean_no_overrides() {
+    let base = ClosedLoopConfig::default();
+    assert_eq!(env_core::config::with_overrides(&base, &serde_json::Value::Null).unwrap(), base);
+}

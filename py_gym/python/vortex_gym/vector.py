@@ -28,17 +28,18 @@ def _mode_of(mode: Any) -> AutoresetMode:
     raise _core.ConfigError(f"invalid `autoreset_mode` = {mode!r}: allowed AutoresetMode.NEXT_STEP or SAME_STEP")
 
 
-def _with_masks(infos: dict[str, np.ndarray]) -> dict[str, Any]:
+#: Info fields that are NaN placeholders until the first step of an episode.
+_PLACEHOLDERS = ("rho", "radius", "xi_true", "unobservability_reward")
+
+
+def _with_masks(infos: dict[str, np.ndarray], all_true: np.ndarray) -> dict[str, Any]:
     """Gymnasium's vectorised infos: every key with its ``_key`` mask. The mask is False where
-    a float value is NaN, the documented placeholder of fields that do not exist yet (``rho``,
-    ``radius``, ``xi_true``, ``unobservability_reward`` after a reset)."""
+    a placeholder field (``rho``, ``radius``, ``xi_true``, ``unobservability_reward``) is NaN,
+    i.e. does not exist yet after a reset; the other keys share one read-only all-True mask."""
     out: dict[str, Any] = {}
     for key, value in infos.items():
         out[key] = value
-        if value.dtype.kind == "f" and value.ndim == 1:
-            out[f"_{key}"] = ~np.isnan(value)
-        else:
-            out[f"_{key}"] = np.ones(len(value), dtype=np.bool_)
+        out[f"_{key}"] = ~np.isnan(value) if key in _PLACEHOLDERS else all_true
     return out
 
 
@@ -64,6 +65,8 @@ class BatchBuffers:
         self.rewards = np.zeros(self.num_envs, dtype=np.float64)
         self.terminated = np.zeros(self.num_envs, dtype=np.bool_)
         self.truncated = np.zeros(self.num_envs, dtype=np.bool_)
+        self.all_true = np.ones(self.num_envs, dtype=np.bool_)
+        self.all_true.flags.writeable = False
 
     def actions(self, actions: Any) -> np.ndarray:
         """``actions`` as a C-contiguous float64 ``(num_envs, 2)`` array, or ActionError."""
@@ -131,11 +134,11 @@ class VortexVectorEnv(gym.vector.VectorEnv):
         if seed is not None:
             self._np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
         self.core.reset(self._buf.obs, seed)
-        return self._out(self._buf.obs), _with_masks(self.core.infos())
+        return self._out(self._buf.obs), _with_masks(self.core.infos(), self._buf.all_true)
 
     def step(self, actions: Any):
         self._buf.step(actions)
-        infos = _with_masks(self.core.infos())
+        infos = _with_masks(self.core.infos(), self._buf.all_true)
         if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP:
             ended = self.core.final_mask()
             if ended.any():
