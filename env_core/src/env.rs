@@ -516,7 +516,10 @@ pub struct Env {
     done: bool,
     needs_reset: bool,
     entropy: f64,
-    summary: Option<crate::filter::PosteriorSummary>,
+    /// Posterior summary of the last reset or step, and its grid-sized working buffer
+    /// (reused: no allocation per decision).
+    summary: crate::filter::PosteriorSummary,
+    summary_scratch: Vec<f64>,
     info: StepInfo,
     /// The stream as it was when the current episode's draws began (or now, before the
     /// first reset), and the actions since: enough to rebuild the env exactly.
@@ -581,7 +584,8 @@ impl Env {
             done: false,
             needs_reset: true,
             entropy: 0.0,
-            summary: None,
+            summary: Default::default(),
+            summary_scratch: Vec::new(),
             info: StepInfo::default(),
             episode_rng: rng.clone(),
             actions: Vec::with_capacity(config.decisions().min(1024)),
@@ -773,9 +777,8 @@ impl Env {
         self.decision = 0;
         self.done = false;
         self.needs_reset = false;
-        let summary = self.filter.summary();
-        self.entropy = summary.entropy;
-        self.summary = Some(summary);
+        self.filter.summary_into(&mut self.summary_scratch, &mut self.summary);
+        self.entropy = self.summary.entropy;
         self.info = StepInfo {
             time: 0.0,
             decision: 0,
@@ -874,9 +877,8 @@ impl Env {
             }
         }
 
-        let summary = self.filter.summary();
-        self.entropy = summary.entropy;
-        self.summary = Some(summary);
+        self.filter.summary_into(&mut self.summary_scratch, &mut self.summary);
+        self.entropy = self.summary.entropy;
         self.decision += 1;
         self.actions.push([action[0], action[1]]);
         self.prev_action = [action[0].clamp(-1.0, 1.0), action[1].clamp(-1.0, 1.0)];
@@ -929,7 +931,7 @@ impl Env {
     }
 
     fn write_obs(&self, obs: &mut [f32]) {
-        let s = self.summary.as_ref().expect("summary is set by reset and step");
+        let s = &self.summary;
         let unit = |x: f64| x.clamp(0.0, 1.0) as f32;
         for d in 0..3.min(self.lo.len()) {
             // The estimate the controller flies on: the MAP, or the random initial draw

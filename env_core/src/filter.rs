@@ -440,7 +440,7 @@ impl FilterConfig {
 // ---------------------------------------------------------------------------------------
 
 /// Posterior summaries, all computed in one pass over the grid by [`GridFilter::summary`].
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct PosteriorSummary {
     /// Flat index of the MAP node (lowest flat index among exact ties).
     pub map_index: usize,
@@ -881,8 +881,18 @@ impl GridFilter {
     /// (allocates one grid-sized buffer; call it when a summary is needed, not per
     /// measurement).
     pub fn summary(&self) -> PosteriorSummary {
-        let mut mass = vec![0.0; self.len];
-        self.raw_log_posterior_into(&mut mass);
+        let mut out = PosteriorSummary::default();
+        self.summary_into(&mut Vec::new(), &mut out);
+        out
+    }
+
+    /// [`GridFilter::summary`] into `out`, with `scratch` as the grid-sized working buffer:
+    /// once both have been sized by a first call, no allocation (the env calls this once
+    /// per decision).
+    pub fn summary_into(&self, scratch: &mut Vec<f64>, out: &mut PosteriorSummary) {
+        scratch.resize(self.len, 0.0);
+        let mass = &mut scratch[..];
+        self.raw_log_posterior_into(mass);
         let map_index = self.map_index();
         // One pass: e = exp(L − max), S = Σ e, T = Σ e (L − max); p = e / S and
         // H = −Σ p ln p = ln S − T / S.
@@ -901,33 +911,31 @@ impl GridFilter {
         }
         let entropy = sum.ln() - weighted * inv;
         let m = self.shape.len();
-        let mut marginals = Vec::with_capacity(m);
+        out.marginals.resize_with(m, Vec::new);
         for d in 0..m {
             let n = self.shape[d];
             let inner: usize = self.shape[d + 1..].iter().product();
-            let mut marg = vec![0.0; n];
+            let marg = &mut out.marginals[d];
+            marg.clear();
+            marg.resize(n, 0.0);
             for (k, chunk) in mass.chunks_exact(inner).enumerate() {
                 marg[k % n] += chunk.iter().sum::<f64>();
             }
-            marginals.push(marg);
         }
-        let mut mean = vec![0.0; m];
-        let mut std_dev = vec![0.0; m];
+        out.mean.resize(m, 0.0);
+        out.std_dev.resize(m, 0.0);
         for d in 0..m {
             let x = &self.nodes[d];
-            let mu: f64 = marginals[d].iter().zip(x).map(|(p, x)| p * x).sum();
-            let var: f64 = marginals[d].iter().zip(x).map(|(p, x)| p * (x - mu) * (x - mu)).sum();
-            mean[d] = mu;
-            std_dev[d] = var.max(0.0).sqrt();
+            let marg = &out.marginals[d];
+            let mu: f64 = marg.iter().zip(x).map(|(p, x)| p * x).sum();
+            let var: f64 = marg.iter().zip(x).map(|(p, x)| p * (x - mu) * (x - mu)).sum();
+            out.mean[d] = mu;
+            out.std_dev[d] = var.max(0.0).sqrt();
         }
-        PosteriorSummary {
-            map_index,
-            map: self.node(map_index),
-            mean,
-            std_dev,
-            marginals,
-            entropy: if entropy.is_finite() { entropy.max(0.0) } else { 0.0 },
-        }
+        out.map_index = map_index;
+        out.map.resize(m, 0.0);
+        self.node_into(map_index, &mut out.map);
+        out.entropy = if entropy.is_finite() { entropy.max(0.0) } else { 0.0 };
     }
 
     /// Posterior mean of each parameter ([`GridFilter::summary`]).

@@ -552,3 +552,27 @@ fn amplitude_path_equals_generic_path_over_a_full_mission() {
     println!("largest |Δ normalised log posterior| over 4000 steps, 12x11x10: {worst:.3e}");
     assert!(worst < 1e-9, "paths differ by {worst}");
 }
+
+#[test]
+fn summary_into_with_reused_buffers_equals_a_fresh_summary() {
+    use env_core::filter::{FilterConfig, GridAxis, GridFilter, GridSpec, PosteriorSummary};
+    use env_core::flow::{FlowModel, RankineVortex, Vec2};
+    let grid = GridSpec {
+        axes: vec![GridAxis::new(5.0, 60.0, 12), GridAxis::new(0.1, 0.9, 9), GridAxis::new(0.1, 1.0, 10)],
+    };
+    let mut filter =
+        GridFilter::new(RankineVortex, &FilterConfig { grid, ..FilterConfig::default() }).unwrap();
+    let (mut scratch, mut out) = (Vec::new(), PosteriorSummary::default());
+    for k in 0..5 {
+        let p = [Vec2::new(20.0 + k as f64, 10.0), Vec2::new(-35.0, 5.0 * k as f64)];
+        let mut m = [0.0; 4];
+        for (i, pi) in p.iter().enumerate() {
+            let f = RankineVortex.velocity(&[30.0, 0.5, 0.8], *pi);
+            m[2 * i] = f.x + 0.01 * k as f64;
+            m[2 * i + 1] = f.y;
+        }
+        filter.update(&p, &m).unwrap();
+        filter.summary_into(&mut scratch, &mut out);
+        assert_eq!(out, filter.summary(), "update {k}");
+    }
+}
