@@ -61,6 +61,7 @@ develop: venv ## Build the Python package (release) into .venv
 py-test: develop ## The Python suite (tests/python), stubs checked by mypy's stubtest
 	cd tests/python && $(CURDIR)/$(VPY) -m pytest -q -W error::UserWarning .
 	cd /tmp && $(CURDIR)/$(VPY) -m mypy.stubtest vortex_gym._core
+	$(VPY) examples/mission.py --out target/smoke/mission.png > /dev/null
 
 bench-python: develop ## Steps/s through Python vs the Rust env alone, and make_vec with 1, 2, 4, 8 envs (~30 s)
 	$(VPY) examples/bench_python.py
