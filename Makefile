@@ -14,7 +14,7 @@ export PYO3_PYTHON := $(CURDIR)/$(VPY)
 # cargo-nextest when present, plain cargo test otherwise.
 NEXTEST := $(shell $(CARGO) nextest --version >/dev/null 2>&1 && echo yes)
 
-.PHONY: bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
+.PHONY: bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-15s %s\n", $$1, $$2}'
@@ -53,6 +53,7 @@ examples-smoke: venv ## Run every example briefly and plot its output (into targ
 	$(CARGO) run $(PROFILE) --locked -p baselines --example fig3 -- --out target/smoke/fig3.json > /dev/null
 	$(VPY) examples/plot_fig3.py --json target/smoke/fig3.json --out target/smoke/fig3.png
 	$(CARGO) run $(PROFILE) --locked -p baselines --example rollout -- --policy planner --seeds 0..1 --out target/smoke/rollout.jsonl > /dev/null
+	$(CARGO) run $(PROFILE) --locked -p env_core --example bench_segment -- --repeats 1 --generic-steps 1 --planner-repeats 0 --out target/smoke/bench_segment.json > /dev/null
 	$(CARGO) run $(PROFILE) --locked -p env_core --example bench_env -- --steps 2 --warmup 0 --overrides '{"t_opt": 0.1, "t_final": 1000.0}' > /dev/null
 
 develop: venv ## Build the Python package (release) into .venv
@@ -65,6 +66,9 @@ py-test: develop ## The Python suite (tests/python), stubs checked by mypy's stu
 
 bench-python: develop ## Steps/s through Python vs the Rust env alone, and make_vec with 1, 2, 4, 8 envs (~30 s)
 	$(VPY) examples/bench_python.py
+
+bench-numpy: venv ## NumPy comparison of DESIGN.md: agreement checks, then Rust vs NumPy side by side (~25 s)
+	$(VPY) benches/numpy_reference.py
 
 bench: ## Criterion benchmarks of the workspace
 	$(CARGO) bench --locked --workspace
