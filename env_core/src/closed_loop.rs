@@ -88,6 +88,9 @@ pub struct LoopCounters {
 #[derive(Clone, Debug, Default)]
 struct Scratch {
     pos: Vec<Vec2>,
+    /// `(cos θ, sin θ)` of every vehicle: computed once per evaluation, used by the estimated
+    /// and the true velocity alike.
+    heading: Vec<Vec2>,
     vel: Vec<Vec2>,
     centres: Vec<Vec2>,
     commands: Vec<f64>,
@@ -101,6 +104,7 @@ impl Scratch {
     fn new(n: usize) -> Self {
         Self {
             pos: vec![Vec2::zeros(); n],
+            heading: vec![Vec2::zeros(); n],
             vel: vec![Vec2::zeros(); n],
             centres: vec![Vec2::zeros(); n],
             commands: vec![0.0; n],
@@ -357,16 +361,19 @@ fn closed_loop_field<F: FlowModel>(
         let r = s.position();
         let mut est = model.sample(estimate, r);
         scratch.clipped[k] |= clip_estimated_flow(&mut est, dynamics.max_estimated_flow);
-        let vel = inertial_velocity(s.theta, est.velocity);
+        let heading = s.heading();
+        // Eqs. (12)-(13) with the estimated flow (`inertial_velocity`, sharing `heading`).
+        let vel = heading + est.velocity;
         let (gain, drift) = course_rate_coefficients_with(vel, &est.velocity, &est.jacobian);
         scratch.pos[k] = r;
+        scratch.heading[k] = heading;
         scratch.vel[k] = vel;
         scratch.gains[k] = gain;
         scratch.drifts[k] = drift;
     }
     control.course_rate_commands(&scratch.pos, &scratch.vel, &mut scratch.centres, &mut scratch.commands);
     let limit = dynamics.turn_rate_limit;
-    for (k, s) in states.iter().enumerate() {
+    for (k, o) in out.iter_mut().enumerate().take(states.len()) {
         let u = turn_rate_for_course_rate(scratch.commands[k], scratch.gains[k], scratch.drifts[k]);
         let u = if u.abs() > limit {
             scratch.saturated[k] = true;
@@ -375,8 +382,8 @@ fn closed_loop_field<F: FlowModel>(
             u
         };
         let f = model.velocity(truth, scratch.pos[k]);
-        let (sn, cs) = s.theta.sin_cos();
-        out[k] = VehicleState { x: cs + f.x, y: sn + f.y, theta: u };
+        let h = scratch.heading[k];
+        *o = VehicleState { x: h.x + f.x, y: h.y + f.y, theta: u };
     }
 }
 
