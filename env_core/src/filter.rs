@@ -68,6 +68,7 @@ use serde::{Deserialize, Serialize};
 use std::any::Any;
 use std::fmt;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Lowest value a log posterior entry takes: far below any reachable finite value, it
 /// keeps every entry finite (an overflowing residual or a NaN flow maps here).
@@ -494,7 +495,21 @@ struct AmpCore {
     window_ok: bool,
     /// `max |v|` over the amplitude nodes.
     v_abs_max: f64,
+    /// The row of `Ω'` of the last MAP found: where the next MAP search starts.
+    map_row: RowHint,
     kernel: Kernel,
+}
+
+/// A row index remembered across MAP searches (`&self`), only ever a starting point: the
+/// search returns the same node whatever it holds. Relaxed atomic, so the filter stays
+/// `Sync`.
+#[derive(Debug, Default)]
+struct RowHint(AtomicUsize);
+
+impl Clone for RowHint {
+    fn clone(&self) -> Self {
+        Self(AtomicUsize::new(self.0.load(Ordering::Relaxed)))
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -566,6 +581,7 @@ impl GridFilter {
                     c: [0.0; 2],
                     window_ok,
                     v_abs_max,
+                    map_row: RowHint::default(),
                     kernel,
                 }))
             }
@@ -820,11 +836,13 @@ impl GridFilter {
 
     /// Flat index of the MAP node: the largest log posterior, the lowest flat index among
     /// exact ties. Generic path: one scan of the grid. Amplitude path: `O(Π_{i≠a} nᵢ)`,
-    /// using the concavity of `L` in the amplitude: rows whose peak `B²/2A` (plus a
-    /// rounding margin) is below the best so far are skipped, the others searched at a
-    /// few nodes around `v* = B/A` (the full row where rounding could matter). It returns
-    /// the same node as an argmax of [`GridFilter::raw_log_posterior_into`] with the same
-    /// tie-break.
+    /// using the concavity of `L` in the amplitude: the row of the last MAP is searched
+    /// first, then every row whose peak `B²/2A` (plus a rounding margin) is not below the
+    /// best so far, tested without a division (`SkipTest`, vectorised over chunks of
+    /// rows), at a few nodes around `v* = B/A` (the full row where rounding could
+    /// matter); nearly every row is skipped (~2 µs for 50³). It returns the same node as
+    /// an argmax of [`GridFilter::raw_log_posterior_into`] with the same tie-break,
+    /// whatever row it starts from.
     pub fn map_index(&self) -> usize {
         match &self.core {
             Core::Generic { log_post } => {
@@ -845,23 +863,46 @@ impl GridFilter {
                 let rows = RowSearch::new(v, self.config.grid.axes[c.axis].step(), c.v_abs_max, c.window_ok);
                 let half_c = 0.5 * (c.c[0] + c.c[1]);
                 let inner = c.inner;
-                let mut best = usize::MAX;
-                let mut best_l = f64::NEG_INFINITY;
-                let sums = c.a.total.iter().zip(&c.a.block).zip(c.b.total.iter().zip(&c.b.block));
-                for (j, ((&at, &ab), (&bt, &bb))) in sums.enumerate() {
-                    // Same sums as `TwoLevel::get`, so the values match the full grid.
-                    let (a, b) = (at + ab, bt + bb);
-                    // Skip rows that cannot reach (or tie) the best so far.
-                    if best_l > LOG_FLOOR && rows.upper_bound(a, b, half_c) < best_l {
-                        continue;
+                let n_rows = c.a.total.len();
+                // Row j's argmax as (flat index, value). `TwoLevel::get` gives the same sums
+                // as the full grid, so the values match it bit for bit.
+                let row_max = |j: usize| {
+                    let (iv, l) = rows.argmax(c.a.get(j), c.b.get(j), half_c);
+                    (((j / inner) * nv + iv) * inner + j % inner, l)
+                };
+                // Start from the row of the last MAP (the posterior moves little between
+                // two searches): its value makes nearly every other row fail the test below.
+                let seed = c.map_row.0.load(Ordering::Relaxed).min(n_rows - 1);
+                let (mut best, mut best_l) = row_max(seed);
+                let mut test = SkipTest::new(best_l, half_c, c.v_abs_max);
+                let (at, ab) = (&c.a.total[..], &c.a.block[..]);
+                let (bt, bb) = (&c.b.total[..n_rows], &c.b.block[..n_rows]);
+                let mut lo = 0;
+                while lo < n_rows {
+                    let hi = (lo + SKIP_CHUNK).min(n_rows);
+                    // Branch-free test of a whole chunk first: nearly all chunks are skipped.
+                    let all_skip = if hi - lo == SKIP_CHUNK {
+                        let chunk = |x| chunk_at(x, lo);
+                        test.skips_chunk(chunk(at), chunk(ab), chunk(bt), chunk(bb))
+                    } else {
+                        (lo..hi).fold(true, |all, j| all & test.skips(at[j] + ab[j], bt[j] + bb[j]))
+                    };
+                    if !all_skip {
+                        for j in lo..hi {
+                            if j == seed || test.skips(at[j] + ab[j], bt[j] + bb[j]) {
+                                continue;
+                            }
+                            let (flat, l) = row_max(j);
+                            if l > best_l || (l == best_l && flat < best) {
+                                best = flat;
+                                best_l = l;
+                                test = SkipTest::new(best_l, half_c, c.v_abs_max);
+                            }
+                        }
                     }
-                    let (iv, l) = rows.argmax(a, b, half_c);
-                    let flat = ((j / inner) * nv + iv) * inner + j % inner;
-                    if l > best_l || (l == best_l && flat < best) {
-                        best = flat;
-                        best_l = l;
-                    }
+                    lo = hi;
                 }
+                c.map_row.0.store((best / inner / nv) * inner + best % inner, Ordering::Relaxed);
                 best
             }
         }
@@ -964,6 +1005,73 @@ impl GridFilter {
     }
 }
 
+/// Rows tested at once by the MAP search of the amplitude path.
+const SKIP_CHUNK: usize = 32;
+
+/// `x[lo..lo + SKIP_CHUNK]` as an array.
+#[inline(always)]
+fn chunk_at(x: &[f64], lo: usize) -> &[f64; SKIP_CHUNK] {
+    x[lo..lo + SKIP_CHUNK].try_into().expect("a whole chunk")
+}
+
+/// The MAP search's test of a row against the best value `t` found so far, without a
+/// division: whether every computed `amp_log(v, a, b, half_c)` of the row (`|v| ≤ vm`) is
+/// below `t`.
+///
+/// The computed values exceed the exact ones by at most `5ε S`, `S = vm|b| + ½vm²a + ½C`
+/// (see [`RowSearch::argmax`]), and the exact ones are at most the peak `P − ½C`,
+/// `P = b²/(2a)`, of the concave quadratic (`a > 0`). The row is skipped when
+/// `b² (1 + 64ε) < 2a ((t + ½C − 64ε ½C) − 64ε (vm|b| + ½vm²a))`, evaluated as
+/// `b² < a (t₀ − (k_b |b| + k_a a))` with the constants `t₀, k_b, k_a` of the right side
+/// scaled by `s = 2 / (1 + 64ε)` once. With every rounding of that test (a few ε relative
+/// to its terms) a skip implies `t > P − ½C + 50ε (P + S)`, far above every computed value
+/// of the row. Never skips when `t` is the clamped floor (the clamped values of the row
+/// would tie it), when `t₀` is not finite, for `a ≤ 0` or a non-finite `a` (the product
+/// is then excluded, `−∞` or NaN) or `b` (`b²` is `+∞` or NaN, never below).
+#[derive(Clone, Copy)]
+struct SkipTest {
+    /// `s (t + ½C − 64ε ½C)`, or NaN (never skip).
+    t0: f64,
+    /// `s 64ε vm` and `s 32ε vm²`.
+    kb: f64,
+    ka: f64,
+}
+
+impl SkipTest {
+    const K: f64 = 64.0 * f64::EPSILON;
+
+    fn new(t: f64, half_c: f64, vm: f64) -> Self {
+        let s = 2.0 / (1.0 + Self::K);
+        let t0 = s * ((t + half_c) - Self::K * half_c.abs());
+        let t0 = if t > LOG_FLOOR && t0.is_finite() { t0 } else { f64::NAN };
+        Self { t0, kb: s * (Self::K * vm), ka: s * (0.5 * Self::K * (vm * vm)) }
+    }
+
+    /// Whether the row with accumulators `a`, `b` cannot reach or tie `t` (branch-free).
+    #[inline(always)]
+    fn skips(&self, a: f64, b: f64) -> bool {
+        let rhs = a * (self.t0 - (self.kb * b.abs() + self.ka * a));
+        (b * b < rhs) & (a > 0.0)
+    }
+
+    /// [`SkipTest::skips`] for every row of a chunk (`a = at + ab`, `b = bt + bb`), a fixed
+    /// trip count the compiler vectorises.
+    #[inline(always)]
+    fn skips_chunk(
+        &self,
+        at: &[f64; SKIP_CHUNK],
+        ab: &[f64; SKIP_CHUNK],
+        bt: &[f64; SKIP_CHUNK],
+        bb: &[f64; SKIP_CHUNK],
+    ) -> bool {
+        let mut all = true;
+        for i in 0..SKIP_CHUNK {
+            all &= self.skips(at[i] + ab[i], bt[i] + bb[i]);
+        }
+        all
+    }
+}
+
 /// The per-row MAP search of the amplitude path over the amplitude nodes `v`.
 struct RowSearch<'a> {
     v: &'a [f64],
@@ -991,21 +1099,6 @@ impl<'a> RowSearch<'a> {
             }
         }
         (best, best_l)
-    }
-
-    /// An upper bound of every computed `amp_log(v, a, b, half_c)` of the row: the peak
-    /// `b²/(2a) − ½C` of the exact quadratic plus a margin of 32ε times the magnitudes
-    /// involved (the computed values exceed the exact ones by at most 5ε of those); `+∞`
-    /// for rows that are not a concave quadratic (`a ≤ 0` or non-finite sums).
-    #[inline(always)]
-    fn upper_bound(&self, a: f64, b: f64, half_c: f64) -> f64 {
-        if !(a > 0.0 && a.is_finite() && b.is_finite() && half_c.is_finite()) {
-            return f64::INFINITY;
-        }
-        let peak = b * b / (2.0 * a);
-        let vm = self.v_abs_max;
-        let scale = vm * b.abs() + 0.5 * vm * vm * a + half_c.abs() + peak;
-        (peak - half_c) + 32.0 * f64::EPSILON * scale
     }
 
     /// Argmax over `v` of `amp_log(v, a, b, half_c)`, lowest index among ties.

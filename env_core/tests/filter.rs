@@ -576,3 +576,55 @@ fn summary_into_with_reused_buffers_equals_a_fresh_summary() {
         assert_eq!(out, filter.summary(), "update {k}");
     }
 }
+
+#[test]
+fn map_search_matches_full_argmax_at_every_update_of_a_long_noisy_run() {
+    // 2000 updates of 5 moving vehicles, the MAP checked after every one against the
+    // full-grid argmax (lowest flat index among ties), on the paper's 50³ grid and on a
+    // 30×40×30 grid (the Rankine kernel and the generic shape kernel). The first 30 updates
+    // see the flow inside every core only (r < r_min): μ ties exactly on every row. A
+    // reset halfway and a clone check that the search's starting row never changes it.
+    let truth = [33.0, 0.47, 0.71];
+    let small = vec![GridAxis::new(4.0, 90.0, 30), GridAxis::new(0.05, 1.0, 40), GridAxis::new(0.0, 1.2, 30)];
+    let mut filters = vec![
+        GridFilter::new(RankineVortex, &FilterConfig::default()).unwrap(),
+        GridFilter::new(RankineVortex, &config(small.clone(), 0.1, FilterPath::Amplitude)).unwrap(),
+        GridFilter::new(OpaqueRankine, &config(small, 0.1, FilterPath::Auto)).unwrap(),
+    ];
+    assert!(filters.iter().all(|f| f.path() == FilterPath::Amplitude));
+    let mut rng = Rng::seed_from_u64(2026);
+    let (mut positions, mut measurements) = (vec![Vec2::zeros(); 5], vec![0.0; 10]);
+    for step in 0..2000 {
+        if step == 1000 {
+            for f in &mut filters {
+                f.reset();
+                assert_eq!(f.map_index(), 0, "uniform prior after reset");
+            }
+        }
+        let t = 0.1 * step as f64;
+        for k in 0..5 {
+            let phase = 2.0 * PI * k as f64 / 5.0 + t / (8.0 + k as f64);
+            let p = if step % 1000 < 30 {
+                1.5 * Vec2::new(phase.cos(), phase.sin())
+            } else {
+                let centre = Vec2::new(30.0 * (t / 40.0).cos(), 25.0 * (t / 55.0).sin());
+                centre + (10.0 + 5.0 * (t / 13.0).sin()) * Vec2::new(phase.cos(), phase.sin())
+            };
+            let fl = RankineVortex.velocity(&truth, p);
+            positions[k] = p;
+            measurements[2 * k] = fl.x + 0.1 * normal(&mut rng);
+            measurements[2 * k + 1] = fl.y + 0.1 * normal(&mut rng);
+        }
+        for (i, f) in filters.iter_mut().enumerate() {
+            f.update(&positions, &measurements).unwrap();
+            let map = f.map_index();
+            assert_eq!(map, full_argmax(f), "filter {i}, update {step}");
+            if step % 1000 < 30 {
+                assert_eq!(map % f.shape()[2], 0, "filter {i}, update {step}: μ ties, lowest index");
+            }
+            if step % 250 == 0 {
+                assert_eq!(f.clone().map_index(), map, "filter {i}, update {step}: clone");
+            }
+        }
+    }
+}
