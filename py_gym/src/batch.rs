@@ -2,12 +2,13 @@
 //! preallocated numpy arrays with the GIL released.
 
 use crate::config;
+use crate::env::{Field, INFO_FIELDS};
 use crate::error::{VortexGymError, detached, to_py};
 use env_core::batch::{AutoReset, Batch};
 use env_core::env::StepInfo;
 use numpy::{
-    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray, PyReadwriteArray1,
-    PyReadwriteArray2, PyUntypedArrayMethods,
+    PyArray1, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray, PyReadwriteArray1, PyReadwriteArray2,
+    PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -38,29 +39,21 @@ fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
 /// Vectorised infos: every field of `StepInfo` as an array over the envs `idx`.
 fn infos_dict<'py>(py: Python<'py>, infos: &[&StepInfo]) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    let col = |f: &dyn Fn(&StepInfo) -> f64| infos.iter().map(|i| f(i)).collect::<Vec<f64>>();
-    d.set_item("time", PyArray1::from_vec(py, col(&|i| i.time)))?;
-    d.set_item("decision", PyArray1::from_vec(py, infos.iter().map(|i| i.decision as i64).collect()))?;
-    let m = infos.first().map_or(0, |i| i.truth.len());
-    let mat = |f: &dyn Fn(&StepInfo) -> &[f64]| -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let flat: Vec<f64> = infos.iter().flat_map(|i| f(i).iter().copied()).collect();
-        PyArray1::from_vec(py, flat).reshape([infos.len(), m])
-    };
-    d.set_item("truth", mat(&|i| &i.truth)?)?;
-    d.set_item("map", mat(&|i| &i.map)?)?;
-    d.set_item("rho", PyArray1::from_vec(py, col(&|i| i.rho)))?;
-    d.set_item("radius", PyArray1::from_vec(py, col(&|i| i.radius)))?;
-    d.set_item(
-        "action_clipped",
-        PyArray1::from_vec(py, infos.iter().map(|i| i64::from(i.action_clipped)).collect()),
-    )?;
-    d.set_item("estimate_error", PyArray1::from_vec(py, col(&|i| i.estimate_error)))?;
-    d.set_item("xi_true", PyArray1::from_vec(py, col(&|i| i.xi_true)))?;
-    d.set_item("unobservability_reward", PyArray1::from_vec(py, col(&|i| i.unobservability_reward)))?;
-    d.set_item("entropy", PyArray1::from_vec(py, col(&|i| i.entropy)))?;
-    d.set_item("entropy_drop", PyArray1::from_vec(py, col(&|i| i.entropy_drop)))?;
-    d.set_item("saturated", PyArray1::from_vec(py, infos.iter().map(|i| i.saturated as i64).collect()))?;
-    d.set_item("clipped", PyArray1::from_vec(py, infos.iter().map(|i| i.clipped as i64).collect()))?;
+    for (name, field) in &INFO_FIELDS {
+        match field {
+            Field::Float(f) => {
+                d.set_item(*name, PyArray1::from_vec(py, infos.iter().map(|i| f(i)).collect()))?
+            }
+            Field::Int(f) => {
+                d.set_item(*name, PyArray1::from_vec(py, infos.iter().map(|i| f(i)).collect()))?
+            }
+            Field::Vector(f) => {
+                let m = infos.first().map_or(0, |i| f(i).len());
+                let flat: Vec<f64> = infos.iter().flat_map(|i| f(i).iter().copied()).collect();
+                d.set_item(*name, PyArray1::from_vec(py, flat).reshape([infos.len(), m])?)?
+            }
+        }
+    }
     Ok(d)
 }
 

@@ -16,23 +16,45 @@ pub struct PyEnv {
     pub(crate) inner: Env,
 }
 
+/// How one field of `StepInfo` is read: a float, an integer, or a parameter vector.
+pub(crate) enum Field {
+    /// A float (Python `float`; `float64` arrays in batches).
+    Float(fn(&StepInfo) -> f64),
+    /// A count (Python `int`; `int64` arrays in batches).
+    Int(fn(&StepInfo) -> i64),
+    /// A parameter vector (`float64` arrays; `(n, M)` in batches).
+    Vector(fn(&StepInfo) -> &[f64]),
+}
+
+/// The one table of the info fields, shared by single envs and batches: a field added to
+/// `StepInfo` is added here only.
+pub(crate) const INFO_FIELDS: [(&str, Field); 14] = [
+    ("time", Field::Float(|i| i.time)),
+    ("decision", Field::Int(|i| i.decision as i64)),
+    ("truth", Field::Vector(|i| &i.truth)),
+    ("map", Field::Vector(|i| &i.map)),
+    ("rho", Field::Float(|i| i.rho)),
+    ("radius", Field::Float(|i| i.radius)),
+    ("action_clipped", Field::Int(|i| i64::from(i.action_clipped))),
+    ("estimate_error", Field::Float(|i| i.estimate_error)),
+    ("xi_true", Field::Float(|i| i.xi_true)),
+    ("unobservability_reward", Field::Float(|i| i.unobservability_reward)),
+    ("entropy", Field::Float(|i| i.entropy)),
+    ("entropy_drop", Field::Float(|i| i.entropy_drop)),
+    ("saturated", Field::Int(|i| i.saturated as i64)),
+    ("clipped", Field::Int(|i| i.clipped as i64)),
+];
+
 /// The info dict of a reset or step.
 pub fn info_dict<'py>(py: Python<'py>, info: &StepInfo) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    d.set_item("time", info.time)?;
-    d.set_item("decision", info.decision)?;
-    d.set_item("truth", PyArray1::from_slice(py, &info.truth))?;
-    d.set_item("map", PyArray1::from_slice(py, &info.map))?;
-    d.set_item("rho", info.rho)?;
-    d.set_item("radius", info.radius)?;
-    d.set_item("action_clipped", info.action_clipped)?;
-    d.set_item("estimate_error", info.estimate_error)?;
-    d.set_item("xi_true", info.xi_true)?;
-    d.set_item("unobservability_reward", info.unobservability_reward)?;
-    d.set_item("entropy", info.entropy)?;
-    d.set_item("entropy_drop", info.entropy_drop)?;
-    d.set_item("saturated", info.saturated)?;
-    d.set_item("clipped", info.clipped)?;
+    for (name, field) in &INFO_FIELDS {
+        match field {
+            Field::Float(f) => d.set_item(*name, f(info))?,
+            Field::Int(f) => d.set_item(*name, f(info))?,
+            Field::Vector(f) => d.set_item(*name, PyArray1::from_slice(py, f(info)))?,
+        }
+    }
     Ok(d)
 }
 
