@@ -6,7 +6,7 @@
 use crate::closed_loop::{ClosedLoop, DynamicsConfig};
 use crate::error::{Error, Result};
 use crate::flow::{AnyFlow, FlowConfig, FlowModel};
-use crate::formation::{FormationConfig, FormationControl, check_range};
+use crate::formation::{FormationConfig, FormationControl, check_interval, check_range};
 use crate::vehicle::VehicleState;
 use rand::{Rng, RngExt};
 use serde::de::DeserializeOwned;
@@ -167,13 +167,7 @@ impl StartConfig {
         match self {
             StartConfig::Uniform { x, y } => {
                 for (name, [lo, hi]) in [("x", x), ("y", y)] {
-                    if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-                        return Err(Error::config(
-                            name,
-                            format!("[{lo}, {hi}]"),
-                            "finite [lo, hi] with lo <= hi",
-                        ));
-                    }
+                    check_interval(name, [*lo, *hi])?;
                 }
                 Ok(())
             }

@@ -55,7 +55,9 @@ use crate::config::{StartConfig, Validate};
 use crate::error::{Error, Result};
 use crate::filter::{FilterConfig, GridFilter};
 use crate::flow::{AnyFlow, FlowConfig, FlowModel, Vec2};
-use crate::formation::{Controller, FormationConfig, FormationControl, TurnDirection, check_range};
+use crate::formation::{
+    Controller, FormationConfig, FormationControl, TurnDirection, check_interval, check_range,
+};
 use crate::gramian::{ClosedLoopSystem, GramianConfig, empirical_gramian};
 use crate::vehicle::{VehicleState, inertial_velocity};
 use rand::{Rng, RngExt, SeedableRng};
@@ -121,13 +123,7 @@ impl TruthConfig {
             TruthConfig::Fixed { flow } => flow.validate(true).map_err(|e| e.in_field("flow")),
             TruthConfig::RandomRankine { r_max, v_max, mu } => {
                 for (name, [lo, hi]) in [("r_max", r_max), ("v_max", v_max), ("mu", mu)] {
-                    if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-                        return Err(Error::config(
-                            name,
-                            format!("[{lo}, {hi}]"),
-                            "finite [lo, hi] with lo <= hi",
-                        ));
-                    }
+                    check_interval(name, [*lo, *hi])?;
                 }
                 // Both corners must be valid moderate flows.
                 FlowConfig::rankine(r_max[0], v_max[0], mu[0]).validate(true)?;
@@ -847,13 +843,11 @@ impl Env {
         // ξ about the truth over the segment about to be flown: from the states at its
         // start, with the applied χ, the controller on the true flow. Computed first, so that
         // an error leaves the env untouched.
-        let mut start_loop = self.sim.clone();
-        start_loop.control_mut().set_formation(rho, radius);
-        start_loop.set_estimate(&self.info.truth)?;
-        start_loop.reset_states(self.sim.states(), 0.0)?;
         let mut gcfg = self.config.gramian;
         gcfg.horizon = self.config.t_opt;
-        let system = ClosedLoopSystem::from_loop(&start_loop, &self.info.truth, gcfg.control)?;
+        let mut system = ClosedLoopSystem::from_loop(&self.sim, &self.info.truth, gcfg.control)?;
+        system.set_formation(rho, radius)?;
+        system.set_estimate(&self.info.truth)?;
         let xi = empirical_gramian(&system, &gcfg)?.metrics.xi;
         let unobs = -(xi.log10().min(self.config.xi_log10_cap));
 

@@ -130,6 +130,15 @@ pub(crate) fn check_range(field: &str, value: f64, min: f64, open: bool, allowed
     if ok { Ok(()) } else { Err(Error::config(field, value, allowed)) }
 }
 
+/// Checks that `[lo, hi]` is a finite interval with `lo ≤ hi`.
+pub(crate) fn check_interval(field: &str, [lo, hi]: [f64; 2]) -> Result<()> {
+    if lo.is_finite() && hi.is_finite() && lo <= hi {
+        Ok(())
+    } else {
+        Err(Error::config(field, format!("[{lo}, {hi}]"), "finite [lo, hi] with lo <= hi"))
+    }
+}
+
 /// The formation controller of Theorems 1 and 2, built from a validated
 /// [`FormationConfig`].
 #[derive(Clone, Debug, PartialEq)]

@@ -543,6 +543,12 @@ impl<F: FlowModel + Clone> ClosedLoopSystem<F> {
         Ok(())
     }
 
+    /// Replaces the estimate `Ω̂` the controller uses in every run (e.g. the truth, for a
+    /// gramian of a known flow).
+    pub fn set_estimate(&mut self, estimate: &[f64]) -> Result<()> {
+        self.template.set_estimate(estimate)
+    }
+
     /// Replaces the initial states (one per vehicle).
     pub fn set_states(&mut self, states: &[VehicleState]) -> Result<()> {
         self.template.reset_states(states, 0.0)
