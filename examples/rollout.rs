@@ -135,7 +135,7 @@ fn run(args: &Args) -> Result<(), String> {
                     "seed": seed, "episode": episode, "policy": policy.name(), "t": info.time,
                     "action": {"rho": info.rho, "radius": info.radius},
                     "map": info.map, "truth": info.truth, "error": info.estimate_error,
-                    "xi_true": finite(info.xi_true), "reward": reward,
+                    "xi_true": info.xi_true.map(finite), "reward": reward,
                 });
                 if let Some(c) = curve {
                     line["planner_curve"] = serde_json::to_value(c).map_err(|e| e.to_string())?;

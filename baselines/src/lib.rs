@@ -31,7 +31,7 @@
 //! assert_eq!(plan.candidates.len(), 41); // ρ = 0, 2, …, 80 with R = 10
 //! let (_, terminated, _) = env.step(&action, &mut obs).unwrap();
 //! assert!(terminated);
-//! assert!((env.info().rho - plan.rho()).abs() < 1e-9);
+//! assert!((env.info().rho - plan.rho()).abs() < 5e-6); // actions are f32 values
 //! ```
 
 pub mod planner;

@@ -282,8 +282,9 @@ fn planner_policy_flies_its_plan() {
         assert_eq!(plan.time, t);
         assert_eq!(action, plan.action);
         env.step(&action, &mut obs).unwrap();
+        // The action is rounded to f32 (the action space's dtype): within f32 steps of the plan.
         assert!(
-            (env.info().rho - plan.rho()).abs() < 1e-9 && (env.info().radius - plan.radius()).abs() < 1e-9
+            (env.info().rho - plan.rho()).abs() < 5e-6 && (env.info().radius - plan.radius()).abs() < 5e-6
         );
     }
     assert!(env.is_done());

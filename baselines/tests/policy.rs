@@ -17,9 +17,11 @@ fn fixed_policy_maps_to_its_formation_and_rejects_out_of_bounds() {
     assert_eq!(p.name(), "fixed:30,10");
     let a = p.act(&obs, &env.agent_view()).unwrap();
     let ((rho, radius), clipped) = env.action_to_formation(&a);
-    assert!((rho - 30.0).abs() < 1e-12 && (radius - 10.0).abs() < 1e-12 && clipped == 0);
+    // Actions are f32 values (the action space's dtype): the formation within f32 steps.
+    assert!(a.iter().all(|&x| f64::from(x as f32) == x));
+    assert!((rho - 30.0).abs() < 5e-6 && (radius - 10.0).abs() < 5e-6 && clipped == 0);
     env.step(&a, &mut obs).unwrap();
-    assert!((env.info().rho - 30.0).abs() < 1e-12);
+    assert!((env.info().rho - 30.0).abs() < 5e-6);
     assert!(p.last_plan().is_none());
 
     let (env, obs) = self::env();
@@ -84,7 +86,8 @@ fn policy_names_parse_or_name_the_field() {
     let mut boxed = parse_policy("fixed:40,10").unwrap();
     let (env, obs) = env();
     let a = boxed.act(&obs, &env.agent_view()).unwrap();
-    assert_eq!(env.action_to_formation(&a).0, (40.0, 10.0));
+    let (rho, radius) = env.action_to_formation(&a).0;
+    assert!((rho - 40.0).abs() < 5e-6 && (radius - 10.0).abs() < 5e-6, "{rho} {radius}");
 }
 
 /// Stepping the mission in 10 s segments, with the planner deciding every 50 s over a 50 s

@@ -1,9 +1,20 @@
 //! Many environments stepped at once on a thread pool.
 //!
 //! A [`Batch`] owns `n` [`Env`]s (each with its own config; all with the same observation
-//! length) and a rayon pool. [`Batch::step`] validates every action first (a NaN anywhere
-//! is an error naming the env, and no env moves), then steps all envs in parallel, writing
-//! observations, rewards and flags into the caller's buffers.
+//! length) and a rayon pool. [`Batch::step`] validates first — every buffer length, every
+//! env's action (a NaN anywhere is an [`Error::Action`] naming the env) and every env's
+//! episode state — and no env moves when that fails. It then steps all envs in parallel,
+//! writing observations, rewards and flags into the caller's buffers.
+//!
+//! # Run-time failures
+//! A failure while stepping (a mid-segment [`Error::Numerical`]) does not stop the other
+//! envs: every env is stepped, and the error returned is that of the **lowest failing env
+//! index** (deterministic, whatever the threads' order). Envs that did not fail have
+//! completed their step (their rows of the buffers are written, their autoreset done); a
+//! failed env needs a reset ([`Batch::needs_reset`]) and its rows are unspecified; under
+//! `NextStep` and `SameStep` it resets itself on the next call (reward 0, flags false,
+//! [`Batch::was_reset`] set), under `Disabled` the caller resets it with
+//! [`Batch::reset_envs`].
 //!
 //! # Autoreset ([`AutoReset`], Gymnasium's semantics)
 //! * `NextStep` (default): an env that ended stays ended for one call; on the next
@@ -12,12 +23,16 @@
 //! * `SameStep`: an env that ends resets within the same call; the observation returned is
 //!   the reset one, the final observation and info are kept ([`Batch::final_obs`],
 //!   [`Batch::final_info`]).
+//! * `Disabled`: no env resets itself; stepping an ended env is [`Error::EpisodeFinished`]
+//!   (before any env moves); the caller resets the ended ones with [`Batch::reset_envs`]
+//!   and a mask (Gymnasium's `AutoresetMode.DISABLED` with `options={"reset_mask": ...}`).
 //!
 //! # Seeding
-//! [`Batch::reset`] with seed `s` seeds env `i` with `s + i`; autoresets continue each env's
-//! own stream, so env `i` reproduces a lone env seeded `s + i` bit for bit.
+//! [`Batch::reset`] with seed `s` seeds env `i` with `s + i`; [`Batch::reset_envs`] takes
+//! one seed (or none) per env. Autoresets continue each env's own stream, so env `i`
+//! reproduces a lone env seeded `s + i` bit for bit.
 
-use crate::env::{Env, EnvConfig, StepInfo};
+use crate::env::{Env, EnvConfig, ResetOptions, StepInfo};
 use crate::error::{Error, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -28,6 +43,7 @@ pub const MAX_THREADS: usize = 1024;
 /// When an ended env of a batch is reset.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum AutoReset {
     /// On the step after the one that ended it (default; Gymnasium's `NEXT_STEP`).
     #[default]
@@ -35,6 +51,9 @@ pub enum AutoReset {
     /// Within the step that ended it, keeping the final observation and info
     /// (Gymnasium's `SAME_STEP`).
     SameStep,
+    /// Never: the caller resets ended envs with [`Batch::reset_envs`] (Gymnasium's
+    /// `DISABLED`).
+    Disabled,
 }
 
 /// One env's part of [`Batch::step`], with the autoreset of `mode`.
@@ -51,7 +70,7 @@ fn step_one(
 ) -> Result<()> {
     slot.was_reset = false;
     slot.has_final = false;
-    if mode == AutoReset::NextStep && slot.pending {
+    if mode != AutoReset::Disabled && slot.pending {
         slot.pending = false;
         slot.was_reset = true;
         *reward = 0.0;
@@ -59,13 +78,18 @@ fn step_one(
         *trunc = false;
         return env.reset(None, row).map_err(|e| e.in_env(i));
     }
-    let (r, te, tr) = env.step(action, row).map_err(|e| e.in_env(i))?;
+    let (r, te, tr) = env.step(action, row).map_err(|e| {
+        // A failed env resets on the next call (unless the caller resets it).
+        slot.pending = mode != AutoReset::Disabled && env.needs_reset();
+        e.in_env(i)
+    })?;
     *reward = r;
     *term = te;
     *trunc = tr;
     if te || tr {
         match mode {
             AutoReset::NextStep => slot.pending = true,
+            AutoReset::Disabled => {}
             AutoReset::SameStep => {
                 final_row.copy_from_slice(row);
                 slot.final_info.clone_from(env.info());
@@ -81,7 +105,8 @@ fn step_one(
 /// Per-env bookkeeping of the autoreset.
 #[derive(Clone, Debug, Default)]
 struct Slot {
-    /// NextStep: the env ended in the previous call and resets in this one.
+    /// The env ended (NextStep) or failed (NextStep, SameStep) in the previous call and
+    /// resets in this one.
     pending: bool,
     /// The env was reset during the last call.
     was_reset: bool,
@@ -177,6 +202,11 @@ impl Batch {
     pub fn envs(&self) -> &[Env] {
         &self.envs
     }
+    /// Test hook (feature `fault-injection`): [`Env::inject_fault`] on env `i`.
+    #[cfg(feature = "fault-injection")]
+    pub fn inject_fault(&mut self, i: usize, step: usize) {
+        self.envs[i].inject_fault(step);
+    }
     /// The info of env `i` after the last call (for SameStep, that of its new episode
     /// when it was reset; see [`Batch::final_info`]).
     pub fn info(&self, i: usize) -> &StepInfo {
@@ -198,18 +228,64 @@ impl Batch {
     /// Resets every env (env `i` seeded `seed + i` when a seed is given), writing the
     /// observations row by row into `obs` (`len × obs_dim`).
     pub fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<()> {
-        self.check_len("obs", obs.len(), self.envs.len() * self.obs_dim)?;
+        let seeds: Vec<Option<u64>> =
+            (0..self.envs.len()).map(|i| seed.map(|s| s.wrapping_add(i as u64))).collect();
+        self.reset_envs(&seeds, None, &[], obs)
+    }
+
+    /// Resets the envs selected by `mask` (all when `None`), env `i` with `seeds[i]` (`None`:
+    /// its stream continues) and `options[i]` (`options` empty: none; or one per env), writing
+    /// their observations into their rows of `obs` (`len × obs_dim`; other rows untouched).
+    /// Everything is checked before any env resets.
+    pub fn reset_envs(
+        &mut self,
+        seeds: &[Option<u64>],
+        mask: Option<&[bool]>,
+        options: &[ResetOptions],
+        obs: &mut [f32],
+    ) -> Result<()> {
+        let n = self.envs.len();
+        self.check_len("obs", obs.len(), n * self.obs_dim)?;
+        self.check_len("seeds", seeds.len(), n)?;
+        if let Some(m) = mask {
+            self.check_len("reset_mask", m.len(), n)?;
+        }
+        if !options.is_empty() {
+            self.check_len("options", options.len(), n)?;
+            for (i, (o, env)) in options.iter().zip(&self.envs).enumerate() {
+                if mask.is_none_or(|m| m[i]) {
+                    o.validate(env.config()).map_err(|e| e.in_env(i))?;
+                }
+            }
+        }
+        let none = ResetOptions::default();
         let d = self.obs_dim;
         let Self { envs, slots, pool, .. } = self;
-        pool.install(|| {
-            envs.par_iter_mut().zip(slots.par_iter_mut()).zip(obs.par_chunks_mut(d)).enumerate().try_for_each(
-                |(i, ((env, slot), row))| {
+        let results: Vec<Result<()>> = pool.install(|| {
+            envs.par_iter_mut()
+                .zip(slots.par_iter_mut())
+                .zip(obs.par_chunks_mut(d))
+                .enumerate()
+                .map(|(i, ((env, slot), row))| {
+                    if !mask.is_none_or(|m| m[i]) {
+                        slot.was_reset = false;
+                        slot.has_final = false;
+                        return Ok(());
+                    }
                     *slot = Slot { final_info: std::mem::take(&mut slot.final_info), ..Slot::default() };
                     slot.was_reset = true;
-                    env.reset(seed.map(|s| s.wrapping_add(i as u64)), row).map_err(|e| e.in_env(i))
-                },
-            )
-        })
+                    let opts = options.get(i).unwrap_or(&none);
+                    env.reset_with(seeds[i], opts, row).map_err(|e| e.in_env(i))
+                })
+                .collect()
+        });
+        results.into_iter().collect()
+    }
+
+    /// Whether env `i` must be reset before it steps: its episode ended (and is not pending
+    /// an autoreset) or its last segment failed part-way.
+    pub fn needs_reset(&self, i: usize) -> bool {
+        self.envs[i].needs_reset()
     }
 
     /// Steps every env with its action (`actions`: `len × 2`, row-major), writing
@@ -229,9 +305,12 @@ impl Batch {
         self.check_len("rewards", rewards.len(), n)?;
         self.check_len("terminated", terminated.len(), n)?;
         self.check_len("truncated", truncated.len(), n)?;
-        for (i, a) in actions.chunks_exact(2).enumerate() {
-            // NextStep: an env about to reset ignores its action, but a NaN is still refused.
+        for (i, (a, env)) in actions.chunks_exact(2).zip(&self.envs).enumerate() {
+            // An env about to autoreset ignores its action, but a NaN is still refused.
             Env::check_action(a).map_err(|e| e.in_env(i))?;
+            if !self.slots[i].pending && env.needs_reset() {
+                return Err(Error::EpisodeFinished { env: Some(i) });
+            }
         }
         let d = self.obs_dim;
         let mode = self.autoreset;
@@ -239,9 +318,10 @@ impl Batch {
         if n == 1 || pool.current_num_threads() == 1 {
             // On the calling thread: a hand-off to an idle pool worker costs more than a
             // small env's step (tens of µs of wake-up) and gains nothing.
+            let mut first_err = None;
             for i in 0..n {
                 let row = i * d..(i + 1) * d;
-                step_one(
+                let r = step_one(
                     mode,
                     i,
                     &mut envs[i],
@@ -250,11 +330,14 @@ impl Batch {
                     &mut obs[row.clone()],
                     &mut final_obs[row],
                     (&mut rewards[i], &mut terminated[i], &mut truncated[i]),
-                )?;
+                );
+                if let Err(e) = r {
+                    first_err.get_or_insert(e);
+                }
             }
-            return Ok(());
+            return first_err.map_or(Ok(()), Err);
         }
-        pool.install(|| {
+        let results: Vec<Result<()>> = pool.install(|| {
             (
                 envs.par_iter_mut(),
                 slots.par_iter_mut(),
@@ -266,12 +349,13 @@ impl Batch {
             )
                 .into_par_iter()
                 .enumerate()
-                .try_for_each(
-                    |(i, (env, slot, action, row, final_row, reward, (term, trunc)))| {
-                        step_one(mode, i, env, slot, action, row, final_row, (reward, term, trunc))
-                    },
-                )
-        })
+                .map(|(i, (env, slot, action, row, final_row, reward, (term, trunc)))| {
+                    step_one(mode, i, env, slot, action, row, final_row, (reward, term, trunc))
+                })
+                .collect()
+        });
+        // The lowest failing index, whatever the threads' order (collect keeps the order).
+        results.into_iter().collect()
     }
 
     fn check_len(&self, field: &str, got: usize, want: usize) -> Result<()> {

@@ -7,7 +7,17 @@
 use std::fmt::Display;
 
 /// Errors of `env_core`.
+///
+/// | variant | cause | state after it |
+/// |---|---|---|
+/// | [`Error::Config`], [`Error::Parse`], [`Error::Io`] | bad input: a value, a document, a file | unchanged |
+/// | [`Error::Action`] | a NaN or infinite action component | unchanged |
+/// | [`Error::EpisodeFinished`] | `step` on an ended (or never reset, or failed) episode | unchanged |
+/// | [`Error::Numerical`] | a numerical failure at run time (non-finite gramian, state or measurement) | unchanged, or the env needs a reset when `needs_reset` |
+///
+/// New variants may be added (`#[non_exhaustive]`): match with a wildcard arm.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A configuration value outside its allowed range, of the wrong length, or not finite.
     #[error("invalid `{field}` = {value}: allowed {allowed}")]
@@ -43,6 +53,22 @@ pub enum Error {
     EpisodeFinished {
         /// Index of the environment in its batch (`None` for a lone environment).
         env: Option<usize>,
+    },
+    /// A numerical failure at run time: a non-finite gramian, vehicle state or measurement.
+    /// Not caused by a bad value the caller could name; the message says what failed.
+    /// When `needs_reset` is set the failure happened part-way through a decision segment:
+    /// the env is left mid-segment and refuses to step ([`Error::EpisodeFinished`]) until it
+    /// is reset. Otherwise nothing changed.
+    #[error("numerical failure{}: {what}: {message}{}", env_suffix(*.env), if *.needs_reset { "; the episode cannot continue: call reset()" } else { "; the state is unchanged" })]
+    Numerical {
+        /// Index of the environment in its batch (`None` for a lone environment).
+        env: Option<usize>,
+        /// What failed, e.g. `filter update at t = 12.3`.
+        what: String,
+        /// The underlying message.
+        message: String,
+        /// Whether the env was left mid-segment and must be reset before it steps again.
+        needs_reset: bool,
     },
     /// A config file that cannot be read.
     #[error("cannot read config file `{path}`: {message}")]
@@ -82,8 +108,32 @@ impl Error {
         match self {
             Error::Action { component, value, .. } => Error::Action { env: Some(i), component, value },
             Error::EpisodeFinished { .. } => Error::EpisodeFinished { env: Some(i) },
+            Error::Numerical { what, message, needs_reset, .. } => {
+                Error::Numerical { env: Some(i), what, message, needs_reset }
+            }
             other @ Error::Config { .. } => other.in_field(&format!("envs[{i}]")),
             other => other,
+        }
+    }
+
+    /// A [`Error::Numerical`] for `what` failing with `cause` (its message).
+    pub fn numerical(what: impl Into<String>, cause: impl Display, needs_reset: bool) -> Self {
+        Error::Numerical { env: None, what: what.into(), message: cause.to_string(), needs_reset }
+    }
+
+    /// Whether the env that raised this error must be reset before it steps again.
+    pub fn needs_reset(&self) -> bool {
+        matches!(self, Error::Numerical { needs_reset: true, .. })
+    }
+
+    /// The index of the env in its batch that raised this error, if it names one.
+    pub fn env_index(&self) -> Option<usize> {
+        match self {
+            Error::Action { env, .. } | Error::EpisodeFinished { env } | Error::Numerical { env, .. } => *env,
+            Error::Config { field, .. } => {
+                field.strip_prefix("envs[").and_then(|r| r.split(']').next()).and_then(|i| i.parse().ok())
+            }
+            _ => None,
         }
     }
 

@@ -41,6 +41,7 @@ fn lone_trace(
             match mode {
                 AutoReset::NextStep => pending = true,
                 AutoReset::SameStep => env.reset(None, &mut obs).unwrap(),
+                _ => unreachable!("the lone reference covers the autoreset modes"),
             }
         }
         out.push((obs.clone(), r, term));

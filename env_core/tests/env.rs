@@ -34,7 +34,7 @@ fn paper_fixed_formation_estimates_the_truth() {
         let (_, rewards) = run_episode(&mut env, seed, action_for(30.0, 10.0));
         let info = env.info();
         eprintln!(
-            "seed {seed}: final error {:.4}, map {:?}, xi {:.3e}, rewards {:?} ({:?})",
+            "seed {seed}: final error {:.4}, map {:?}, xi {:?}, rewards {:?} ({:?})",
             info.estimate_error,
             info.map,
             info.xi_true,
@@ -42,7 +42,8 @@ fn paper_fixed_formation_estimates_the_truth() {
             t0.elapsed()
         );
         assert_eq!(rewards.len(), 8);
-        assert!((info.rho - 30.0).abs() < 1e-12 && (info.radius - 10.0).abs() < 1e-12);
+        // Actions are rounded to f32 (the action space's dtype): R = 10 within f32 steps.
+        assert!((info.rho - 30.0).abs() < 1e-5 && (info.radius - 10.0).abs() < 1e-5);
         if info.estimate_error < 0.05 {
             good += 1;
         }
@@ -104,8 +105,9 @@ fn observations_in_bounds_and_rewards_finite_in_every_mode() {
             assert!(r.is_finite(), "{reward:?} step {k}: reward {r}");
             assert_in_bounds(&env, &obs);
             let info = env.info();
-            assert!(info.estimate_error.is_finite() && info.entropy_drop.is_finite());
-            assert!(info.unobservability_reward.is_finite());
+            assert!(info.estimate_error.is_finite() && info.information_gain.is_finite());
+            // ξ about the truth only where the reward needs it.
+            assert_eq!(info.xi_true.is_some(), reward == RewardKind::Unobservability);
             if k % 4 == 1 {
                 assert_eq!(info.action_clipped, 2);
                 assert_eq!((info.rho, info.radius), (80.0, 5.0));
@@ -130,7 +132,7 @@ fn formation_inside_r_max_has_infinite_xi_and_capped_reward() {
     for _ in 0..3 {
         let (r, _, _) = env.step(&inside, &mut obs).unwrap();
         assert!(env.closed_loop().states().iter().all(|s| s.position().norm() < 30.0));
-        assert_eq!(env.info().xi_true, f64::INFINITY);
+        assert_eq!(env.info().xi_true, Some(f64::INFINITY));
         assert_eq!(r, -12.0);
     }
 }

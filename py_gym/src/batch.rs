@@ -5,7 +5,7 @@ use crate::config;
 use crate::env::{Field, INFO_FIELDS};
 use crate::error::{VortexGymError, detached, to_py};
 use env_core::batch::{AutoReset, Batch};
-use env_core::env::StepInfo;
+use env_core::env::{ResetOptions, StepInfo};
 use numpy::{
     PyArray1, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray, PyReadwriteArray1, PyReadwriteArray2,
     PyUntypedArrayMethods,
@@ -44,6 +44,12 @@ fn infos_dict<'py>(py: Python<'py>, infos: &[&StepInfo]) -> PyResult<Bound<'py, 
             Field::Float(f) => {
                 d.set_item(*name, PyArray1::from_vec(py, infos.iter().map(|i| f(i)).collect()))?
             }
+            Field::OptFloat(f) => {
+                if infos.iter().any(|i| f(i).is_some()) {
+                    let v = infos.iter().map(|i| f(i).unwrap_or(f64::NAN)).collect();
+                    d.set_item(*name, PyArray1::from_vec(py, v))?
+                }
+            }
             Field::Int(f) => {
                 d.set_item(*name, PyArray1::from_vec(py, infos.iter().map(|i| f(i)).collect()))?
             }
@@ -65,11 +71,12 @@ impl PyBatch {
         let mode = match autoreset {
             "next_step" => AutoReset::NextStep,
             "same_step" => AutoReset::SameStep,
+            "disabled" => AutoReset::Disabled,
             other => {
                 return Err(to_py(env_core::Error::config(
                     "autoreset_mode",
                     other,
-                    "`next_step` or `same_step`",
+                    "`next_step`, `same_step` or `disabled`",
                 )));
             }
         };
@@ -95,26 +102,43 @@ impl PyBatch {
         self.inner.threads()
     }
 
-    /// `"next_step"` or `"same_step"`.
+    /// `"next_step"`, `"same_step"` or `"disabled"`.
     #[getter]
     fn autoreset(&self) -> &'static str {
         match self.inner.autoreset() {
             AutoReset::NextStep => "next_step",
             AutoReset::SameStep => "same_step",
+            _ => "disabled",
         }
     }
 
-    /// Resets every env (env i seeded `seed + i`), writing into `obs` `(n, obs_dim)` float32.
-    #[pyo3(signature = (obs, seed = None))]
+    /// Resets the envs selected by `mask` (all when None), writing their rows of `obs`
+    /// `(n, obs_dim)` float32. `seeds`: one seed (or None) per env; `options`: a JSON object
+    /// with the keys `truth` and `start`, applied to every reset env.
+    #[pyo3(signature = (obs, seeds = None, mask = None, options = None))]
     fn reset(
         &mut self,
         py: Python<'_>,
         mut obs: PyReadwriteArray2<'_, f32>,
-        seed: Option<u64>,
+        seeds: Option<Vec<Option<u64>>>,
+        mask: Option<Vec<bool>>,
+        options: Option<&str>,
     ) -> PyResult<()> {
+        let n = self.inner.len();
+        let options = match options {
+            Some(text) => vec![ResetOptions::from_json(text).map_err(to_py)?; n],
+            None => Vec::new(),
+        };
+        let seeds = seeds.unwrap_or_else(|| vec![None; n]);
         let obs = contiguous(&mut obs, "obs")?;
         let batch = &mut self.inner;
-        detached(py, move || batch.reset(seed, obs))
+        detached(py, move || batch.reset_envs(&seeds, mask.as_deref(), &options, obs))
+    }
+
+    /// Which envs must be reset before they step (ended and not pending an autoreset, or
+    /// failed part-way through a segment).
+    fn needs_reset<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        PyArray1::from_vec(py, (0..self.inner.len()).map(|i| self.inner.needs_reset(i)).collect())
     }
 
     /// Steps every env; `actions` `(n, 2)` float64; writes `obs` `(n, obs_dim)` float32,

@@ -2,7 +2,7 @@
 
 use crate::config;
 use crate::error::{ActionError, detached, guarded, to_py};
-use env_core::env::{Env, EnvSnapshot, StepInfo};
+use env_core::env::{Env, EnvSnapshot, ResetOptions, StepInfo};
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
@@ -20,6 +20,9 @@ pub struct PyEnv {
 pub(crate) enum Field {
     /// A float (Python `float`; `float64` arrays in batches).
     Float(fn(&StepInfo) -> f64),
+    /// A float computed only on request (absent from the dict when `None`; in batches
+    /// present when any env has it, NaN for those that do not).
+    OptFloat(fn(&StepInfo) -> Option<f64>),
     /// A count (Python `int`; `int64` arrays in batches).
     Int(fn(&StepInfo) -> i64),
     /// A parameter vector (`float64` arrays; `(n, M)` in batches).
@@ -28,7 +31,7 @@ pub(crate) enum Field {
 
 /// The one table of the info fields, shared by single envs and batches: a field added to
 /// `StepInfo` is added here only.
-pub(crate) const INFO_FIELDS: [(&str, Field); 14] = [
+pub(crate) const INFO_FIELDS: [(&str, Field); 13] = [
     ("time", Field::Float(|i| i.time)),
     ("decision", Field::Int(|i| i.decision as i64)),
     ("truth", Field::Vector(|i| &i.truth)),
@@ -37,10 +40,9 @@ pub(crate) const INFO_FIELDS: [(&str, Field); 14] = [
     ("radius", Field::Float(|i| i.radius)),
     ("action_clipped", Field::Int(|i| i64::from(i.action_clipped))),
     ("estimate_error", Field::Float(|i| i.estimate_error)),
-    ("xi_true", Field::Float(|i| i.xi_true)),
-    ("unobservability_reward", Field::Float(|i| i.unobservability_reward)),
     ("entropy", Field::Float(|i| i.entropy)),
-    ("entropy_drop", Field::Float(|i| i.entropy_drop)),
+    ("information_gain", Field::Float(|i| i.information_gain)),
+    ("xi_true", Field::OptFloat(|i| i.xi_true)),
     ("saturated", Field::Int(|i| i.saturated as i64)),
     ("clipped", Field::Int(|i| i.clipped as i64)),
 ];
@@ -51,6 +53,11 @@ pub fn info_dict<'py>(py: Python<'py>, info: &StepInfo) -> PyResult<Bound<'py, P
     for (name, field) in &INFO_FIELDS {
         match field {
             Field::Float(f) => d.set_item(*name, f(info))?,
+            Field::OptFloat(f) => {
+                if let Some(x) = f(info) {
+                    d.set_item(*name, x)?
+                }
+            }
             Field::Int(f) => d.set_item(*name, f(info))?,
             Field::Vector(f) => d.set_item(*name, PyArray1::from_slice(py, f(info)))?,
         }
@@ -123,16 +130,19 @@ impl PyEnv {
         (PyArray1::from_vec(py, lo), PyArray1::from_vec(py, hi))
     }
 
-    /// Starts an episode (re-seeded when `seed` is given): `(obs, info)`.
-    #[pyo3(signature = (seed = None))]
+    /// Starts an episode (re-seeded when `seed` is given; `options`: a JSON object with the
+    /// keys `truth` and `start`): `(obs, info)`.
+    #[pyo3(signature = (seed = None, options = None))]
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
         seed: Option<u64>,
+        options: Option<&str>,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
+        let options = options.map(ResetOptions::from_json).transpose().map_err(to_py)?.unwrap_or_default();
         let mut obs = vec![0.0_f32; self.inner.obs_dim()];
         let env = &mut self.inner;
-        let obs = detached(py, move || env.reset(seed, &mut obs).map(|()| obs))?;
+        let obs = detached(py, move || env.reset_with(seed, &options, &mut obs).map(|()| obs))?;
         Ok((PyArray1::from_vec(py, obs), info_dict(py, self.inner.info())?))
     }
 
@@ -178,9 +188,16 @@ impl PyEnv {
         self.inner.closed_loop().model().params().iter().map(|p| p.name).collect()
     }
 
-    /// The 1-D marginal posteriors, one array per parameter axis.
+    /// The 1-D marginal posteriors of the last reset or step, one array per parameter axis
+    /// (computed once per step by the core).
     fn marginals<'py>(&self, py: Python<'py>) -> Vec<Bound<'py, PyArray1<f64>>> {
-        self.inner.filter().summary().marginals.into_iter().map(|m| PyArray1::from_vec(py, m)).collect()
+        self.inner.summary().marginals.iter().map(|m| PyArray1::from_slice(py, m)).collect()
+    }
+
+    /// Whether a step now would be refused until `reset()` (ended, never reset, or failed).
+    #[getter]
+    fn needs_reset(&self) -> bool {
+        self.inner.needs_reset()
     }
 
     /// The natural log of the 2-D marginal posterior over axes `(i, j)`, shape `(n_i, n_j)`.

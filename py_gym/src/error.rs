@@ -28,6 +28,12 @@ create_exception!(
 );
 create_exception!(
     vortex_gym,
+    NumericalError,
+    VortexGymError,
+    "A numerical failure at run time (a non-finite gramian, vehicle state or measurement)."
+);
+create_exception!(
+    vortex_gym,
     ServerError,
     VortexGymError,
     "A remote environment server failed or is unreachable."
@@ -41,6 +47,8 @@ pub fn to_py(err: env_core::Error) -> PyErr {
         E::Config { .. } | E::Parse { .. } | E::Io { .. } => ConfigError::new_err(msg),
         E::Action { .. } => ActionError::new_err(msg),
         E::EpisodeFinished { .. } => EpisodeError::new_err(msg),
+        E::Numerical { .. } => NumericalError::new_err(msg),
+        _ => VortexGymError::new_err(msg),
     }
 }
 
@@ -79,6 +87,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ConfigError", py.get_type::<ConfigError>())?;
     m.add("ActionError", py.get_type::<ActionError>())?;
     m.add("EpisodeError", py.get_type::<EpisodeError>())?;
+    m.add("NumericalError", py.get_type::<NumericalError>())?;
     m.add("ServerError", py.get_type::<ServerError>())?;
     Ok(())
 }

@@ -1,0 +1,432 @@
+//! [`EnvConfig`]: the settings of one environment, its two named scenarios and their
+//! validation (every error names the dotted field and the allowed range).
+
+use super::observation::ObsLayout;
+use crate::closed_loop::DynamicsConfig;
+use crate::config::{StartConfig, Validate};
+use crate::error::{Error, Result};
+use crate::filter::FilterConfig;
+use crate::flow::{AnyFlow, FlowConfig, FlowModel};
+use crate::formation::{Controller, FormationConfig, TurnDirection, check_interval, check_range};
+use crate::gramian::GramianConfig;
+use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
+
+/// The reward returned by [`Env::step`](super::Env::step). Each is named after the info
+/// field it is computed from ([`StepInfo`](super::StepInfo)).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum RewardKind {
+    /// `−estimate_error`: minus the normalised estimate error after the segment (default).
+    #[default]
+    EstimateError,
+    /// `−min(log10 xi_true, xi_log10_cap)`: minus log10 of the unobservability index of the
+    /// segment about the truth, capped. Turns the `xi_true` computation on.
+    Unobservability,
+    /// `information_gain`: the drop of the posterior entropy over the segment (nats).
+    InformationGain,
+}
+
+/// Where the true flow of an episode comes from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[non_exhaustive]
+pub enum TruthConfig {
+    /// The same flow every episode.
+    Fixed {
+        /// The flow (a moderate flow: `v_max < 1`).
+        flow: FlowConfig,
+    },
+    /// A Rankine vortex drawn uniformly per episode from the box
+    /// `r_max × v_max × mu` (each `[lo, hi]`).
+    RandomRankine {
+        /// `[lo, hi]` of `r_max` (length).
+        r_max: [f64; 2],
+        /// `[lo, hi]` of `v_max` (length / time), `hi < 1`.
+        v_max: [f64; 2],
+        /// `[lo, hi]` of `μ`.
+        mu: [f64; 2],
+    },
+}
+
+impl TruthConfig {
+    /// The paper's Section IV truth, `Ω = (30, 0.5, 0.8)`.
+    pub fn paper() -> Self {
+        TruthConfig::Fixed { flow: FlowConfig::rankine(30.0, 0.5, 0.8) }
+    }
+
+    /// The `random` scenario's box: `r_max ∈ [15, 50]`, `v_max ∈ [0.2, 0.8]`,
+    /// `μ ∈ [0.2, 1]` — inside the paper's prior `(0, 100] × [0.01, 1] × [0, 1]`, away from its
+    /// edges (where the grid cannot bracket the truth), with `r_max ≤ 50` so the default
+    /// start cluster (distance ≥ 60 from the centre) is outside `r_max`.
+    pub fn random() -> Self {
+        TruthConfig::RandomRankine { r_max: [15.0, 50.0], v_max: [0.2, 0.8], mu: [0.2, 1.0] }
+    }
+
+    /// The flow model of the truth (its family).
+    pub fn model(&self) -> AnyFlow {
+        match self {
+            TruthConfig::Fixed { flow } => flow.model(),
+            TruthConfig::RandomRankine { .. } => FlowConfig::rankine(1.0, 0.5, 1.0).model(),
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        match self {
+            TruthConfig::Fixed { flow } => flow.validate(true).map_err(|e| e.in_field("flow")),
+            TruthConfig::RandomRankine { r_max, v_max, mu } => {
+                for (name, [lo, hi]) in [("r_max", r_max), ("v_max", v_max), ("mu", mu)] {
+                    check_interval(name, [*lo, *hi])?;
+                }
+                // Both corners must be valid moderate flows.
+                FlowConfig::rankine(r_max[0], v_max[0], mu[0]).validate(true)?;
+                FlowConfig::rankine(r_max[1], v_max[1], mu[1]).validate(true)
+            }
+        }
+    }
+
+    pub(crate) fn draw<R: Rng + ?Sized>(&self, rng: &mut R, out: &mut [f64]) {
+        match self {
+            TruthConfig::Fixed { flow } => out.copy_from_slice(&flow.omega()),
+            TruthConfig::RandomRankine { r_max, v_max, mu } => {
+                for (o, [lo, hi]) in out.iter_mut().zip([r_max, v_max, mu]) {
+                    *o = lo + (hi - lo) * rng.random::<f64>();
+                }
+            }
+        }
+    }
+}
+
+/// Bounds of the physical formation an action maps to.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActionBounds {
+    /// `[ρ_min, ρ_max]`: centre distance (length; default `[0, 80]`, the paper's sweep).
+    pub rho: [f64; 2],
+    /// `[R_min, R_max]`: circle radius `|ω₀|⁻¹` (length; default `[5, 40]`: tighter circles
+    /// need turn rates beyond the vehicles' in the outer flow, wider ones leave the vortex).
+    pub radius: [f64; 2],
+}
+
+impl Default for ActionBounds {
+    fn default() -> Self {
+        Self { rho: [0.0, 80.0], radius: [5.0, 40.0] }
+    }
+}
+
+/// The formation controller's settings other than `χ` (which each action sets).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlConfig {
+    /// Gain `K` of eq. (33) (default 0.1, the paper's).
+    pub gain: f64,
+    /// Turning direction, `1` (counter-clockwise, default) or `-1`.
+    pub direction: TurnDirection,
+    /// Control law (default `theorem2`, Section IV).
+    pub controller: Controller,
+    /// Informed flags `a_k0` (default `None`: every vehicle informed, DESIGN.md).
+    pub informed: Option<Vec<bool>>,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        Self {
+            gain: 0.1,
+            direction: TurnDirection::CounterClockwise,
+            controller: Controller::Theorem2,
+            informed: None,
+        }
+    }
+}
+
+impl ControlConfig {
+    /// The formation config of the formation `(rho, radius)` under these settings.
+    pub fn formation(&self, rho: f64, radius: f64) -> FormationConfig {
+        FormationConfig {
+            rho,
+            radius,
+            gain: self.gain,
+            direction: self.direction,
+            controller: self.controller,
+            informed: self.informed.clone(),
+        }
+    }
+}
+
+/// Configuration of one environment. [`EnvConfig::paper`] and [`EnvConfig::random`] are the
+/// two named scenarios; every field can be changed from them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvConfig {
+    /// Number of vehicles `N` (default 5, Section IV).
+    pub n_vehicles: usize,
+    /// Integration (default RK4, `dt = 0.1`, which is also the measurement interval).
+    pub dynamics: DynamicsConfig,
+    /// Decision interval `T_opt` (time; default 50 s, Section IV). A multiple of `dt`.
+    pub t_opt: f64,
+    /// Mission length `T_final` (time; default 400 s, Section IV). A multiple of `t_opt`.
+    pub t_final: f64,
+    /// Grid filter: grid over the prior box (default the paper's 50³ grid), noise
+    /// `σ = [0.1, 0.1]` (also the noise actually added to the measurements), path.
+    pub filter: FilterConfig,
+    /// The true flow (default: the paper's `Ω = (30, 0.5, 0.8)`).
+    pub truth: TruthConfig,
+    /// Initial states (default: a cluster of radius 10 about `(0, 70)`, outside `r_max`).
+    pub start: StartConfig,
+    /// Controller settings (default Theorem 2, `K = 0.1`, all informed, counter-clockwise).
+    pub control: ControlConfig,
+    /// Physical bounds of the action.
+    pub action: ActionBounds,
+    /// Gramian of the `unobservability` reward and of `info.xi_true` (ε = 20 %, eq. 21);
+    /// its `horizon` is ignored: the segment is `t_opt` long.
+    pub gramian: GramianConfig,
+    /// The reward (default `estimate_error`).
+    pub reward: RewardKind,
+    /// Compute `info.xi_true`, the unobservability index `ξ` of the gramian (21) about the
+    /// true `Ω` over each segment, even when the reward does not need it (default `false`:
+    /// it is 6 extra closed-loop runs of the segment, ~60 % of a default step). Always on
+    /// when `reward = "unobservability"`.
+    pub compute_xi_true: bool,
+    /// Cap of `log10 ξ` in the `unobservability` reward (default 12): a singular gramian
+    /// (`ξ = +∞`) scores `−12`, and no finite `ξ` is punished harder.
+    pub xi_log10_cap: f64,
+    /// Length `L` dividing vehicle positions in the observation (default 100, the prior's
+    /// `r_max` bound).
+    pub position_scale: f64,
+    /// Bound of the scaled positions in the observation (default 5); beyond it they are
+    /// clipped.
+    pub position_clip: f64,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+impl EnvConfig {
+    /// The paper's Section IV mission: `Ω = (30, 0.5, 0.8)`, `N = 5`, start clustered outside
+    /// `r_max`, uniform prior on the 50³ grid, random initial estimate, `T_opt = 50`,
+    /// `T_final = 400`.
+    pub fn paper() -> Self {
+        Self {
+            n_vehicles: 5,
+            dynamics: DynamicsConfig::default(),
+            t_opt: 50.0,
+            t_final: 400.0,
+            filter: FilterConfig::default(),
+            truth: TruthConfig::paper(),
+            start: StartConfig::Cluster { centre: [0.0, 70.0], spread: 10.0 },
+            control: ControlConfig::default(),
+            action: ActionBounds::default(),
+            gramian: GramianConfig::default(),
+            reward: RewardKind::EstimateError,
+            compute_xi_true: false,
+            xi_log10_cap: 12.0,
+            position_scale: 100.0,
+            position_clip: 5.0,
+        }
+    }
+
+    /// The `random` scenario: as [`EnvConfig::paper`], the truth drawn per episode from
+    /// [`TruthConfig::random`].
+    pub fn random() -> Self {
+        Self { truth: TruthConfig::random(), ..Self::paper() }
+    }
+
+    /// A named scenario: `"paper"` or `"random"`.
+    pub fn named(name: &str) -> Result<Self> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "random" => Ok(Self::random()),
+            other => Err(Error::config("scenario", other, "`paper` or `random`")),
+        }
+    }
+
+    /// Number of `dt` steps in one decision.
+    pub fn steps_per_decision(&self) -> usize {
+        (self.t_opt / self.dynamics.dt).round() as usize
+    }
+
+    /// Number of decisions in one episode.
+    pub fn decisions(&self) -> usize {
+        (self.t_final / self.t_opt).round() as usize
+    }
+
+    /// Length of the observation vector, `13 + 4N` ([`ObsLayout`]).
+    pub fn obs_dim(&self) -> usize {
+        ObsLayout::new(self.n_vehicles).dim()
+    }
+
+    /// Whether a step computes `info.xi_true`: asked for, or needed by the reward.
+    pub fn xi_true_needed(&self) -> bool {
+        self.compute_xi_true || self.reward == RewardKind::Unobservability
+    }
+
+    /// Checks a truth `Ω` given for one episode (`reset(options={"truth": ...})`): valid
+    /// parameters of the truth's model, a moderate flow, inside the prior grid box.
+    pub fn check_truth(&self, omega: &[f64]) -> Result<()> {
+        let model = self.truth.model();
+        model.validate(omega)?;
+        model.check_moderate(omega)?;
+        for (axis, (spec, &x)) in self.filter.grid.axes.iter().zip(model.params().iter().zip(omega)) {
+            if x < axis.lower || x > axis.upper {
+                return Err(Error::config(
+                    spec.name,
+                    x,
+                    format!("inside the prior grid [{}, {}]", axis.lower, axis.upper),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Most `dt` steps in one decision (`t_opt / dt`): one decision must stay a bounded
+/// amount of work (1e7 steps ≈ minutes).
+pub const MAX_STEPS_PER_DECISION: usize = 10_000_000;
+/// Most decisions in one episode (`t_final / t_opt`).
+pub const MAX_DECISIONS: usize = 1_000_000;
+
+/// Whether `a` is a whole multiple of `b` (to 1e-9 relative).
+fn is_multiple(a: f64, b: f64) -> bool {
+    let k = (a / b).round();
+    k >= 1.0 && (a - k * b).abs() <= 1e-9 * a.abs()
+}
+
+impl Validate for EnvConfig {
+    fn validate(&self) -> Result<()> {
+        crate::config::check_vehicles(self.n_vehicles)?;
+        self.dynamics.validate().map_err(|e| e.in_field("dynamics"))?;
+        check_range("t_opt", self.t_opt, 0.0, true, "(0, +inf), a multiple of dynamics.dt")?;
+        if !is_multiple(self.t_opt, self.dynamics.dt) {
+            return Err(Error::config(
+                "t_opt",
+                self.t_opt,
+                format!("a multiple of dynamics.dt = {}", self.dynamics.dt),
+            ));
+        }
+        if self.steps_per_decision() > MAX_STEPS_PER_DECISION {
+            return Err(Error::config(
+                "t_opt",
+                self.t_opt,
+                format!("at most {MAX_STEPS_PER_DECISION} steps of dynamics.dt = {}", self.dynamics.dt),
+            ));
+        }
+        check_range("t_final", self.t_final, 0.0, true, "(0, +inf), a multiple of t_opt")?;
+        if !is_multiple(self.t_final, self.t_opt) {
+            return Err(Error::config(
+                "t_final",
+                self.t_final,
+                format!("a multiple of t_opt = {}", self.t_opt),
+            ));
+        }
+        if self.decisions() > MAX_DECISIONS {
+            return Err(Error::config(
+                "t_final",
+                self.t_final,
+                format!("at most {MAX_DECISIONS} decisions of t_opt"),
+            ));
+        }
+        self.truth.validate().map_err(|e| e.in_field("truth"))?;
+        if let TruthConfig::RandomRankine { r_max, v_max, mu } = &self.truth {
+            // The box the truth is drawn from must lie inside the prior grid (DESIGN.md).
+            for (i, (name, [lo, hi])) in
+                [("r_max", r_max), ("v_max", v_max), ("mu", mu)].into_iter().enumerate()
+            {
+                if let Some(axis) = self.filter.grid.axes.get(i) {
+                    if *lo < axis.lower || *hi > axis.upper {
+                        return Err(Error::config(
+                            format!("truth.{name}"),
+                            format!("[{lo}, {hi}]"),
+                            format!("inside the prior grid [{}, {}]", axis.lower, axis.upper),
+                        ));
+                    }
+                }
+            }
+        }
+        self.filter.validate_for(&self.truth.model()).map_err(|e| e.in_field("filter"))?;
+        self.start.validate(self.n_vehicles).map_err(|e| e.in_field("start"))?;
+        let (b, r) = (self.action.rho, self.action.radius);
+        if !(b[0].is_finite() && b[1].is_finite() && 0.0 <= b[0] && b[0] <= b[1]) {
+            return Err(Error::config(
+                "action.rho",
+                format!("[{}, {}]", b[0], b[1]),
+                "finite [lo, hi], 0 <= lo <= hi",
+            ));
+        }
+        if !(r[0].is_finite() && r[1].is_finite() && 0.0 < r[0] && r[0] <= r[1]) {
+            return Err(Error::config(
+                "action.radius",
+                format!("[{}, {}]", r[0], r[1]),
+                "finite [lo, hi], 0 < lo <= hi",
+            ));
+        }
+        self.control.formation(b[0], r[0]).validate(self.n_vehicles).map_err(|e| e.in_field("control"))?;
+        self.gramian.validate().map_err(|e| e.in_field("gramian"))?;
+        check_range("xi_log10_cap", self.xi_log10_cap, 0.0, true, "(0, +inf)")?;
+        check_range("position_scale", self.position_scale, 0.0, true, "(0, +inf)")?;
+        if !(self.position_clip > 0.0 && self.position_clip <= 1e6) {
+            // Beyond 1e6 the f32 observation bounds lose meaning (and overflow at 3.4e38).
+            return Err(Error::config("position_clip", self.position_clip, "(0, 1e6]"));
+        }
+        Ok(())
+    }
+}
+
+
+/// What [`Env::reset_with`](super::Env::reset_with) may change for one episode (Python's
+/// `reset(options=...)`). Unknown keys are an error naming the allowed ones.
+///
+/// The episode's random draws are made in the same order whatever the options (truth,
+/// start, initial estimate, then the measurement noise): a given option replaces its draw,
+/// which is still made, so the same seed gives the same initial estimate and the same noise
+/// with or without options. A `start` option of a random kind draws from its own stream
+/// (the episode's key, ChaCha stream 1).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResetOptions {
+    /// The true `Ω` of this episode, in the order of the model's parameters (Rankine:
+    /// `[r_max, v_max, mu]`): a moderate flow inside the prior grid box. `None`: drawn from
+    /// [`EnvConfig::truth`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth: Option<Vec<f64>>,
+    /// The vehicles' start of this episode. `None`: [`EnvConfig::start`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<StartConfig>,
+}
+
+impl ResetOptions {
+    /// The allowed keys, for error messages.
+    pub const KEYS: &'static str = "`truth` ([r_max, v_max, mu]) and `start` (a start config: `{\"kind\": \"cluster\", \"centre\": [x, y], \"spread\": s}`, `uniform` or `fixed`)";
+
+    /// Options from a JSON object (Python's `reset(options=...)`, the server's `reset`). An
+    /// unknown key or a bad value is an [`Error::Config`] naming `options` and the allowed
+    /// keys. Not yet checked against an env's config ([`ResetOptions::validate`]).
+    pub fn from_json(text: &str) -> Result<Self> {
+        let de = &mut serde_json::Deserializer::from_str(text);
+        serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            let field = if path == "." || path.is_empty() { "options".to_string() } else { format!("options.{path}") };
+            Error::config(field, e.into_inner(), format!("a JSON object with at most the keys {}", Self::KEYS))
+        })
+    }
+
+    /// Whether no option is set.
+    pub fn is_empty(&self) -> bool {
+        self.truth.is_none() && self.start.is_none()
+    }
+
+    /// Checks the options against `config` (errors name `options.truth.<param>` or
+    /// `options.start.<field>`).
+    pub fn validate(&self, config: &EnvConfig) -> Result<()> {
+        if let Some(t) = &self.truth {
+            config.check_truth(t).map_err(|e| e.in_field("options.truth"))?;
+        }
+        if let Some(s) = &self.start {
+            s.validate(config.n_vehicles).map_err(|e| e.in_field("options.start"))?;
+        }
+        Ok(())
+    }
+}

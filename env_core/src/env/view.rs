@@ -1,0 +1,46 @@
+//! [`AgentView`]: what an agent could know at a decision point — never the truth.
+
+use super::action::formation_to_action;
+use super::config::{ActionBounds, ControlConfig};
+use crate::closed_loop::DynamicsConfig;
+use crate::filter::GridFilter;
+use crate::flow::AnyFlow;
+use crate::gramian::GramianConfig;
+use crate::vehicle::VehicleState;
+
+/// What an agent could know at a decision point: the vehicles, the estimate and posterior,
+/// and the settings that shape the closed loop — never the true flow. Planners receive this
+/// type, so they cannot read the truth by construction.
+#[derive(Clone, Copy, Debug)]
+pub struct AgentView<'a> {
+    /// Mission time (time).
+    pub time: f64,
+    /// Decision interval `T_opt` (time).
+    pub t_opt: f64,
+    /// Vehicle states.
+    pub states: &'a [VehicleState],
+    /// The estimate `Ω̂` the controller flies on (the MAP; the random initial draw before
+    /// the first measurement).
+    pub estimate: &'a [f64],
+    /// The posterior.
+    pub filter: &'a GridFilter,
+    /// The flow model (its parameters are unknown to the agent).
+    pub model: AnyFlow,
+    /// Integration and actuation settings.
+    pub dynamics: DynamicsConfig,
+    /// Controller settings.
+    pub control: &'a ControlConfig,
+    /// Physical bounds of the action.
+    pub action: ActionBounds,
+    /// Gramian settings of the environment.
+    pub gramian: GramianConfig,
+}
+
+impl AgentView<'_> {
+    /// The action in `[−1, 1]²` that maps to the physical formation `(ρ, R)` (clipped to
+    /// the bounds): the inverse of [`Env::action_to_formation`](super::Env::action_to_formation).
+    pub fn action_for(&self, rho: f64, radius: f64) -> [f64; 2] {
+        formation_to_action(&self.action, rho, radius)
+    }
+}
+
