@@ -13,6 +13,8 @@ PROFILE := --release
 export PYO3_PYTHON := $(CURDIR)/$(VPY)
 # cargo-nextest when present, plain cargo test otherwise.
 NEXTEST := $(shell $(CARGO) nextest --version >/dev/null 2>&1 && echo yes)
+# The test hook of env_core (Env::inject_fault) for the mid-segment failure tests.
+TEST_FEATURES := --features env_core/fault-injection
 
 .PHONY: bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
 
@@ -34,13 +36,13 @@ fmt-check:
 	$(CARGO) fmt --all -- --check
 
 clippy: venv
-	$(CARGO) clippy --locked --workspace --all-targets -- -D warnings
+	$(CARGO) clippy --locked --workspace --all-targets $(TEST_FEATURES) -- -D warnings
 
 rust-test: venv ## Rust unit and integration tests (release profile)
 ifeq ($(NEXTEST),yes)
-	$(CARGO) nextest run --locked --workspace $(PROFILE) --no-fail-fast
+	$(CARGO) nextest run --locked --workspace $(PROFILE) $(TEST_FEATURES) --no-fail-fast
 else
-	$(CARGO) test --locked --workspace $(PROFILE) --no-fail-fast
+	$(CARGO) test --locked --workspace $(PROFILE) $(TEST_FEATURES) --no-fail-fast
 endif
 
 doc-test:
