@@ -65,10 +65,38 @@ pub struct FlowSample {
     pub jacobian: Mat2,
 }
 
+/// An exact, specialised update kernel of the Bayesian filter's amplitude path that a flow
+/// can offer through [`FlowModel::amplitude_kernel`].
+///
+/// The filter's amplitude path (eq. (25) with `f(r; Ω) = Ω_a · g(r; Ω')`) keeps two
+/// accumulators `A = Σ gᵀ Σ⁻¹ g`, `B = Σ gᵀ Σ⁻¹ α̃` over the grid of `Ω'`. Without a
+/// kernel it evaluates `g` by [`FlowModel::velocity`] at `Ω_a = 1` for every node and
+/// measurement; a kernel computes the same sums from the structure of the flow, much
+/// faster. New kernels are added as variants (and implemented in `filter`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum AmplitudeKernel {
+    /// The Rankine vortex of eqs. (7)-(8) with the parameters of [`RankineVortex`]
+    /// (`Ω = (r_max, v_max, μ)` in that order, amplitude `v_max`): `g = h(‖r‖/r_max, μ) t̂`
+    /// with `h` = [`RankineVortex::profile`] and `t̂ = (−y, x)/‖r‖`. A flow returning it
+    /// must compute exactly that flow, and its domain must be the box of its
+    /// [`ParamSpec`]s (the filter then skips its node-by-node [`FlowModel::validate`]).
+    /// The filter's factored kernel costs `O(n_r n_μ + N n_μ)` per update instead of
+    /// `O(n_r n_μ N)` flow evaluations.
+    Rankine,
+}
+
 /// A family of time-invariant planar flowfields `f(r; Ω)`, eq. (6).
 ///
 /// Implementors must be cheap to call: the closed loop evaluates the flow several times per
 /// vehicle per integration step, the filter once per grid node per measurement.
+///
+/// Hooks for the Bayesian filter (eqs. (23)-(25)), all with defaults, so a new model needs
+/// only the required methods and the filter needs no change for it:
+/// [`FlowModel::amplitude_index`] (a parameter the flow is linear in: the exact
+/// two-accumulator update, else brute force over the grid) and
+/// [`FlowModel::amplitude_kernel`] (an exact specialised kernel for that update, else `g`
+/// from [`FlowModel::velocity`]).
 pub trait FlowModel: Send + Sync + Debug {
     /// Model name as written in configs (e.g. `"rankine"`).
     fn name(&self) -> &'static str;
@@ -111,6 +139,14 @@ pub trait FlowModel: Send + Sync + Debug {
     /// `f(r; Ω) = Ω_a · g(r; Ω without Ω_a)`; `None` otherwise. The Bayesian filter uses
     /// it for its exact two-accumulator update (PAPER_NOTES.md, filter section).
     fn amplitude_index(&self) -> Option<usize> {
+        None
+    }
+
+    /// An exact specialised kernel of the filter's amplitude path for this flow
+    /// ([`AmplitudeKernel`]); `None` (the default) lets the filter compute
+    /// `g = f(r; Ω with Ω_a = 1)` from [`FlowModel::velocity`], exact for any flow with an
+    /// [`amplitude_index`](FlowModel::amplitude_index). Only consulted when that is `Some`.
+    fn amplitude_kernel(&self) -> Option<AmplitudeKernel> {
         None
     }
 
@@ -272,6 +308,11 @@ impl FlowModel for RankineVortex {
     fn amplitude_index(&self) -> Option<usize> {
         Some(Self::V_MAX)
     }
+
+    /// The factored Rankine kernel, [`AmplitudeKernel::Rankine`].
+    fn amplitude_kernel(&self) -> Option<AmplitudeKernel> {
+        Some(AmplitudeKernel::Rankine)
+    }
 }
 
 /// Any flow model of the crate, dispatched statically (one `match` per call, inlined).
@@ -313,6 +354,9 @@ impl FlowModel for AnyFlow {
     }
     fn amplitude_index(&self) -> Option<usize> {
         dispatch!(self, m => m.amplitude_index())
+    }
+    fn amplitude_kernel(&self) -> Option<AmplitudeKernel> {
+        dispatch!(self, m => m.amplitude_kernel())
     }
 }
 
@@ -392,6 +436,34 @@ mod tests {
         assert!(RankineVortex.validate(&[0.0, 0.5, 0.6]).is_err());
         assert!(RankineVortex.validate(&[30.0, 0.5]).is_err());
         assert!(RankineVortex.validate(&[30.0, f64::NAN, 0.6]).is_err());
+    }
+
+    #[test]
+    fn rankine_offers_its_amplitude_kernel() {
+        assert_eq!(RankineVortex.amplitude_kernel(), Some(AmplitudeKernel::Rankine));
+        assert_eq!(AnyFlow::Rankine(RankineVortex).amplitude_kernel(), Some(AmplitudeKernel::Rankine));
+        // The default: a model that overrides nothing offers no kernel.
+        #[derive(Debug)]
+        struct Still;
+        impl FlowModel for Still {
+            fn name(&self) -> &'static str {
+                "still"
+            }
+            fn params(&self) -> &'static [ParamSpec] {
+                &[]
+            }
+            fn velocity(&self, _: &[f64], _: Vec2) -> Vec2 {
+                Vec2::zeros()
+            }
+            fn sample(&self, _: &[f64], _: Vec2) -> FlowSample {
+                FlowSample { velocity: Vec2::zeros(), jacobian: Mat2::zeros() }
+            }
+            fn max_speed(&self, _: &[f64]) -> f64 {
+                0.0
+            }
+        }
+        assert_eq!(Still.amplitude_kernel(), None);
+        assert_eq!(Still.amplitude_index(), None);
     }
 
     #[test]
