@@ -628,3 +628,50 @@ fn map_search_matches_full_argmax_at_every_update_of_a_long_noisy_run() {
         }
     }
 }
+
+#[test]
+fn log_marginal_2d_is_the_log_of_the_pairwise_marginal_mass() {
+    let truth = [30.0, 0.5, 0.8];
+    let mut filter = GridFilter::new(RankineVortex, &config(small_axes(), 0.1, FilterPath::Auto)).unwrap();
+    let mut rng = Rng::seed_from_u64(5);
+    let mut circles = Circles::new();
+    for _ in 0..60 {
+        circles.step(&truth, 0.1, &mut rng);
+        filter.update(&circles.positions, &circles.measurements).unwrap();
+    }
+    let shape = filter.shape().to_vec();
+    let logp = filter.log_posterior();
+    for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+        let got = filter.log_marginal_2d(i, j).unwrap();
+        assert_eq!(got.len(), shape[i] * shape[j]);
+        // The same cells visited by nested loops over the per-axis indices (row-major,
+        // so in flat order): the same sums in the same order, bit for bit.
+        let cells = shape[i] * shape[j];
+        let (mut max, mut sum) = (vec![f64::NEG_INFINITY; cells], vec![0.0; cells]);
+        for pass in 0..2 {
+            let mut flat = 0;
+            for a in 0..shape[0] {
+                for b in 0..shape[1] {
+                    for c in 0..shape[2] {
+                        let idx = [a, b, c];
+                        let cell = idx[i] * shape[j] + idx[j];
+                        let l = logp[flat];
+                        if pass == 0 {
+                            max[cell] = max[cell].max(l);
+                        } else {
+                            sum[cell] += (l - max[cell]).exp();
+                        }
+                        flat += 1;
+                    }
+                }
+            }
+        }
+        let want: Vec<f64> = max.iter().zip(&sum).map(|(m, s)| m + s.ln()).collect();
+        assert_eq!(got, want, "axes ({i}, {j})");
+        let total: f64 = got.iter().map(|l| l.exp()).sum();
+        assert!((total - 1.0).abs() < 1e-12, "axes ({i}, {j}): mass {total}");
+    }
+    for (i, j) in [(1, 0), (1, 1), (0, 3)] {
+        assert_eq!(filter.log_marginal_2d(i, j).unwrap_err().field(), Some("axes"));
+    }
+}

@@ -230,3 +230,96 @@ impl<'a> RowSearch<'a> {
         if best_l <= LOG_FLOOR { self.scan(0, n, a, b, half_c) } else { (lo + best, best_l) }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::filter::{FilterConfig, GridAxis, GridSpec};
+    use crate::flow::RankineVortex;
+    use proptest::prelude::*;
+
+    /// A random posterior: shape, top amplitude node, `(A, B, total share of A, of B)` per
+    /// row of `Ω'`, `C`, and the row the search starts from.
+    type Posterior = (Vec<usize>, f64, Vec<(f64, f64, f64, f64)>, f64, usize);
+
+    /// Random accumulators on a random grid `(r_max, v_max, μ)`: exact ties come from the
+    /// small sets the values are drawn from (equal rows, `A = B = 0` rows, equal peaks).
+    fn posterior() -> impl Strategy<Value = Posterior> {
+        (1usize..=5, 1usize..=13, 1usize..=5, 1u32..=4).prop_flat_map(|(nr, nv, nm, top)| {
+            let n = nr * nm;
+            let a = prop::sample::select(vec![0.0, 1e-9, 0.25, 1.0, 3.0, 400.0, 1e6]);
+            let b = prop::sample::select(vec![0.0, -2.0, 0.5, 1.0, 7.0, 150.0, -1e5]);
+            let split = prop::sample::select(vec![0.0, 0.5, 1.0]);
+            let row = (a, b, split.clone(), split);
+            (
+                Just(vec![nr, nv, nm]),
+                Just(0.25 * top as f64),
+                prop::collection::vec(row, n..=n),
+                prop::sample::select(vec![0.0, 3.0, 1e3, 1e7]),
+                0..n,
+            )
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        /// `AmpCore::map_index` (skip test + row search, from any starting row) equals the
+        /// argmax of the materialised log posterior, lowest flat index on ties.
+        #[test]
+        fn map_search_equals_full_argmax_on_random_posteriors(
+            (shape, v_top, rows, c, seed) in posterior()
+        ) {
+            let grid = GridSpec {
+                axes: vec![
+                    GridAxis::new(5.0, 60.0, shape[0]),
+                    GridAxis::new(0.0, v_top, shape[1]),
+                    GridAxis::new(0.0, 1.5, shape[2]),
+                ],
+            };
+            let config = FilterConfig { grid, ..FilterConfig::default() };
+            let nodes: Vec<Vec<f64>> = config.grid.axes.iter().map(GridAxis::nodes).collect();
+            let mut core = AmpCore::new(&RankineVortex, &config, &shape, &nodes, RankineVortex::V_MAX);
+            // Each sum split between its total and its block, as after a partial block.
+            for (j, &(a, b, sa, sb)) in rows.iter().enumerate() {
+                core.a.total[j] = a * sa;
+                core.a.block[j] = a - a * sa;
+                core.b.total[j] = b * sb;
+                core.b.block[j] = b - b * sb;
+            }
+            core.c = [c, 0.5 * c];
+            core.map_row.0.store(seed, Ordering::Relaxed);
+            let v = &nodes[RankineVortex::V_MAX];
+            let mut raw = vec![0.0; shape.iter().product()];
+            core.raw_log_posterior_into(v, &mut raw);
+            let mut want = 0;
+            for (i, &l) in raw.iter().enumerate() {
+                if l > raw[want] {
+                    want = i;
+                }
+            }
+            prop_assert_eq!(core.map_index(v), want);
+            // Again from the row it stored: the same node.
+            prop_assert_eq!(core.map_index(v), want);
+        }
+
+        /// `RowSearch::argmax` equals the scan of the whole row.
+        #[test]
+        fn row_search_equals_scan(
+            n in 1usize..=40,
+            lo in -2.0f64..0.5,
+            width in prop::sample::select(vec![1e-6, 0.1, 1.0, 3.0]),
+            a in prop::sample::select(vec![0.0, 1e-12, 0.5, 2.0, 1e4, 1e9]),
+            b in -1e4f64..1e4,
+            half_c in prop::sample::select(vec![0.0, 1.0, 1e5]),
+        ) {
+            let axis = GridAxis::new(lo, lo + width, n);
+            let v = axis.nodes();
+            let dv = axis.step();
+            let vm = axis.lower.abs().max(axis.upper.abs());
+            let window_ok = n > 5 && dv > 0.0 && 400.0 * f64::EPSILON * vm < dv;
+            let rows = RowSearch::new(&v, dv, vm, window_ok);
+            prop_assert_eq!(rows.argmax(a, b, half_c), rows.scan(0, n, a, b, half_c));
+        }
+    }
+}
