@@ -213,42 +213,10 @@ impl Env {
     }
 
     /// The natural log of the 2-D marginal posterior over axes `(i, j)` (`i < j`), summed
-    /// over the other axes in log space (log-sum-exp, so cells whose mass underflows in
-    /// linear space keep finite logs): `n_i × n_j` values, row-major; their `exp` sums to 1.
-    /// Panels (a)-(b) of Figs. 7-8.
+    /// over the other axes in log space: `n_i × n_j` values, row-major; their `exp` sums to
+    /// 1 ([`GridFilter::log_marginal_2d`]). Panels (a)-(b) of Figs. 7-8.
     pub fn log_marginal_2d(&self, i: usize, j: usize) -> Result<Vec<f64>> {
-        let shape = self.filter.shape().to_vec();
-        if !(i < j && j < shape.len()) {
-            return Err(Error::config("axes", format!("({i}, {j})"), format!("i < j < {}", shape.len())));
-        }
-        let mut logp = vec![0.0; self.filter.len()];
-        self.filter.log_posterior_into(&mut logp);
-        let cells = shape[i] * shape[j];
-        let cell_of = |flat: usize| {
-            let (mut rest, mut a, mut b) = (flat, 0, 0);
-            for d in (0..shape.len()).rev() {
-                let k = rest % shape[d];
-                rest /= shape[d];
-                if d == i {
-                    a = k;
-                } else if d == j {
-                    b = k;
-                }
-            }
-            a * shape[j] + b
-        };
-        // Two passes: the maximum of each cell, then the sum of exp(l - max).
-        let mut max = vec![f64::NEG_INFINITY; cells];
-        for (flat, &l) in logp.iter().enumerate() {
-            let c = cell_of(flat);
-            max[c] = max[c].max(l);
-        }
-        let mut sum = vec![0.0; cells];
-        for (flat, &l) in logp.iter().enumerate() {
-            let c = cell_of(flat);
-            sum[c] += (l - max[c]).exp();
-        }
-        Ok(max.iter().zip(&sum).map(|(m, s)| m + s.ln()).collect())
+        self.filter.log_marginal_2d(i, j)
     }
 
     /// The configuration.
