@@ -81,8 +81,10 @@ def test_observations_inside_the_box_and_rewards_finite():
             obs, r, term, _, info = env.step(a)
             assert env.observation_space.contains(obs), reward
             assert np.isfinite(r)
-            for key in ("estimate_error", "unobservability_reward", "entropy_drop"):
+            for key in ("estimate_error", "information_gain", "entropy"):
                 assert np.isfinite(info[key])
+            # xi_true only where the reward needs it (it is 6 gramian runs per step).
+            assert ("xi_true" in info) == (reward == "unobservability")
             if term:
                 break
         assert term

@@ -56,9 +56,11 @@ def test_huge_thread_counts_and_negative_threads_are_config_errors():
 
 
 def test_vector_info_masks_are_false_where_values_do_not_exist_yet():
-    venv = gym.make_vec("vortex_gym/VortexSampling-v0", 2, vectorization_mode="vector_entry_point")
+    venv = gym.make_vec(
+        "vortex_gym/VortexSampling-v0", 2, vectorization_mode="vector_entry_point", compute_xi_true=True
+    )
     _, infos = venv.reset(seed=0)
-    assert not infos["_rho"].any() and not infos["_xi_true"].any()
+    assert not infos["_rho"].any() and "xi_true" not in infos
     assert infos["_estimate_error"].all()
     _, _, _, _, infos = venv.step(np.zeros((2, 2)))
     assert infos["_rho"].all() and infos["_xi_true"].all()

@@ -69,11 +69,12 @@ class BaselinePolicy:
 
         ``observation`` is ``(obs_dim,)`` for a single env or ``(num_envs, obs_dim)`` for a
         vector env; the actions have the matching shape ``(2,)`` / ``(num_envs, 2)``.
-        The actions are float64, exactly what the Rust policy chose: a float32 cast would move
-        the formation by ~1e-7 and, the planner's ξ-versus-ρ curve being flat, change later
-        plans — Python rollouts would then no longer equal Rust ones. ``state``,
-        ``episode_start`` and ``deterministic`` are accepted for SB3 compatibility (the planner is deterministic; the random policy draws from its seeded
-        stream either way).
+        The actions are float32, the dtype of the action space, so they lie in it
+        (``env.action_space.contains(action)``). The Rust core rounds every action to float32
+        before it maps it to a formation, so these fly exactly what the Rust policy flies in
+        a Rust rollout. ``state``, ``episode_start`` and ``deterministic`` are accepted for
+        SB3 compatibility (the planner is deterministic; the random policy draws from its
+        seeded stream either way).
         """
         try:
             obs = np.ascontiguousarray(np.asarray(observation, dtype=np.float32))
@@ -85,14 +86,14 @@ class BaselinePolicy:
                 return self.predict(obs[0])[0][None, :], None
             if obs.shape != (d,):
                 raise _core.VortexGymError(f"invalid `observation`: shape {obs.shape}: allowed ({d},) or (1, {d})")
-            action = self.core_policy.act_env(self._core, obs)
+            action = np.asarray(self.core_policy.act_env(self._core, obs), dtype=np.float32)
             self._record_plan()
             return action, None
         n = len(self._core)
         if obs.shape != (n, d):
             raise _core.VortexGymError(f"invalid `observation`: shape {obs.shape}: allowed ({n}, {d})")
         actions = np.stack([self.core_policy.act_batch(self._core, i, obs[i]) for i in range(n)])
-        return actions, None
+        return actions.astype(np.float32), None
 
     def last_plan(self) -> dict[str, Any] | None:
         """The planner's last analysis (``rho``, ``radius``, ``xi``, ``chosen``, ...), or None."""

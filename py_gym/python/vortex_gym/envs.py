@@ -13,7 +13,7 @@ from gymnasium import spaces
 from . import _core
 from ._core import ActionError
 
-__all__ = ["VortexSamplingEnv", "make_core_env", "config_overrides", "check_seed"]
+__all__ = ["VortexSamplingEnv", "make_core_env", "config_overrides", "check_seed", "options_json"]
 
 PARAM_NAMES = ("r_max", "v_max", "mu")
 
@@ -48,6 +48,17 @@ def config_overrides(kwargs: dict[str, Any]) -> str | None:
     if not kwargs:
         return None
     return json.dumps(_plain(kwargs, ""), allow_nan=False)
+
+
+def options_json(options: dict[str, Any] | None) -> str | None:
+    """The JSON object of ``reset`` options (``truth``, ``start``), None when there are none.
+    Unknown keys and bad values raise :class:`vortex_gym.ConfigError` naming the field and the
+    allowed keys (checked by the core)."""
+    if not options:
+        return None
+    if not isinstance(options, dict):
+        raise _core.ConfigError(f"invalid `options` = {options!r}: allowed None or a dict with the keys 'truth', 'start'")
+    return json.dumps(_plain(options, "options"), allow_nan=False)
 
 
 def check_seed(seed: Any, field: str = "seed") -> int | None:
@@ -94,7 +105,9 @@ class VortexSamplingEnv(gym.Env):
 
     ## Action Space
     ``Box(-1, 1, (2,), float32)``, mapped affinely to ``ρ ∈ [0, 80]`` and ``R ∈ [5, 40]``
-    (configurable through ``action={"rho": [lo, hi], "radius": [lo, hi]}``). Values outside
+    (configurable through ``action={"rho": [lo, hi], "radius": [lo, hi]}``). The core rounds
+    every action to float32 first, so float32 and float64 actions of the same value fly the
+    same formation; the baselines' actions are float32 and lie in the space. Values outside
     ``[-1, 1]`` are clipped (counted in ``info["action_clipped"]``); NaN or infinite values
     raise :class:`vortex_gym.ActionError`. The physical ``(ρ, R)`` applied are in ``info``.
 
@@ -119,23 +132,54 @@ class VortexSamplingEnv(gym.Env):
     posteriors over the grid nodes.
 
     ## Rewards
-    Chosen by ``reward=``:
+    Chosen by ``reward=``, each named after the info field it comes from:
 
-    - ``"estimate_error"`` (default): ``−‖(Ω̂ − Ω) / span‖₂`` after the segment;
-    - ``"unobservability"``: ``−min(log10 ξ, 12)``, ``ξ`` the unobservability index of the
-      empirical observability gramian (eq. 21) about the true ``Ω`` over the segment just
-      flown; a singular gramian (e.g. a formation inside ``r_max``) scores ``−12``;
-    - ``"information_gain"``: the drop of the posterior entropy over the segment (nats).
+    - ``"estimate_error"`` (default): ``−info["estimate_error"]``, ``−‖(Ω̂ − Ω) / span‖₂``
+      after the segment;
+    - ``"unobservability"``: ``−min(log10 info["xi_true"], xi_log10_cap = 12)``, ``ξ`` the
+      unobservability index of the empirical observability gramian (eq. 21) about the true
+      ``Ω`` over the segment just flown; a singular gramian (e.g. a formation inside
+      ``r_max``) scores ``−12``;
+    - ``"information_gain"``: ``info["information_gain"]``, the drop of the posterior
+      entropy over the segment (nats).
 
-    ``info`` carries ``estimate_error``, ``xi_true``, ``unobservability_reward`` and
-    ``entropy_drop`` whatever the choice, plus ``truth``, ``map``, ``time``, ``rho``,
-    ``radius``, ``decision``, ``action_clipped``, ``saturated``, ``clipped``.
+    ## Info
+    ================  =========  ===========================================================
+    key               type       value
+    ================  =========  ===========================================================
+    time              float      mission time after the step (s)
+    decision          int        decisions taken in this episode
+    truth             (3,) f64   true ``Ω = (r_max, v_max, μ)``
+    map               (3,) f64   MAP estimate ``Ω̂`` after the step (after reset: the random
+                                 initial estimate)
+    rho, radius       float      physical formation applied (NaN after reset: none yet)
+    action_clipped    int        action components clipped to ``[-1, 1]`` (0-2)
+    estimate_error    float      ``‖(Ω̂ − Ω) / span‖₂``, ``span`` the grid box
+    entropy           float      posterior entropy after the step (nats)
+    information_gain  float      drop of the posterior entropy over the step (nats; 0 after
+                                 reset)
+    xi_true           float      ``ξ`` of the gramian about the truth over the segment
+                                 (``inf`` when singular); present only when computed: for
+                                 ``reward="unobservability"`` or with ``compute_xi_true=True``
+                                 (6 closed-loop runs per step, ~60 % of a default step)
+    saturated         int        (vehicle, dt) pairs with a saturated turn rate
+    clipped           int        (vehicle, dt) pairs with a clipped estimated flow
+    ================  =========  ===========================================================
 
     ## Starting State
     Vehicles clustered (radius 10) about ``(0, 70)``, outside ``r_max``, headings uniform;
     uniform prior; the initial estimate is a grid node drawn at random. ``paper``: truth
     ``Ω = (30, 0.5, 0.8)``; ``random``: truth drawn per episode from
     ``r_max ∈ [15, 50]``, ``v_max ∈ [0.2, 0.8]``, ``μ ∈ [0.2, 1]``.
+
+    ## Reset Options
+    ``reset(seed=..., options={...})`` takes ``truth`` (``[r_max, v_max, μ]``: evaluate on a
+    chosen flow, a moderate flow inside the prior grid) and ``start`` (a start config, e.g.
+    ``{"kind": "cluster", "centre": [0, 70], "spread": 10}``, ``{"kind": "uniform", "x":
+    [x0, x1], "y": [y0, y1]}`` or ``{"kind": "fixed", "states": [{"x":.., "y":..,
+    "theta":..}, ...]}``). Other keys raise :class:`vortex_gym.ConfigError` naming the
+    allowed ones. The episode's other draws (initial estimate, noise) are those of the same
+    seed without options.
 
     ## Episode End
     ``terminated`` when the mission time ``T_final`` (default 400 s: 8 decisions) is reached;
@@ -154,7 +198,7 @@ class VortexSamplingEnv(gym.Env):
       ``truth={"kind": "fixed", "flow": {"model": "rankine", "r_max": ..., "v_max": ...,
       "mu": ...}}``, ``start={"kind": "cluster", "centre": [x, y], "spread": s}``,
       ``control={"gain": ..., "direction": ±1, "informed": [...]}``, ``action``, ``gramian``,
-      ``xi_log10_cap``, ``position_scale``, ``position_clip``.
+      ``xi_log10_cap``, ``compute_xi_true``, ``position_scale``, ``position_clip``.
 
     Invalid values raise :class:`vortex_gym.ConfigError` naming the field and the allowed
     range (e.g. a true ``v_max ≥ 1`` breaks the moderate-flow model).
@@ -205,7 +249,7 @@ class VortexSamplingEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         seed = check_seed(seed)
         super().reset(seed=seed)
-        obs, info = self.core.reset(seed)
+        obs, info = self.core.reset(seed, options_json(options))
         self._last_plan = None
         return self._observe(obs), info
 

@@ -44,8 +44,8 @@ class VortexVecEnv(VecEnv):
         return super().seed(seed)
 
     def reset(self) -> np.ndarray:
-        seed = self._seeds[0] if self._seeds and self._seeds[0] is not None else None
-        self.core.reset(self._buf.obs, check_seed(seed))
+        seeds = [check_seed(s) for s in self._seeds] if self._seeds else None
+        self.core.reset(self._buf.obs, seeds)
         self._reset_seeds()
         self.reset_infos = [self.core.info(i) for i in range(self.num_envs)]
         return self._buf.obs.copy()

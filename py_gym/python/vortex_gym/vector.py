@@ -11,11 +11,15 @@ from gymnasium.vector.utils import batch_space
 
 from . import _core
 from ._core import ActionError
-from .envs import check_seed, make_core_env
+from .envs import check_seed, make_core_env, options_json
 
 __all__ = ["VortexVectorEnv", "BatchBuffers"]
 
-_MODES = {AutoresetMode.NEXT_STEP: "next_step", AutoresetMode.SAME_STEP: "same_step"}
+_MODES = {
+    AutoresetMode.NEXT_STEP: "next_step",
+    AutoresetMode.SAME_STEP: "same_step",
+    AutoresetMode.DISABLED: "disabled",
+}
 
 
 def _mode_of(mode: Any) -> AutoresetMode:
@@ -25,22 +29,58 @@ def _mode_of(mode: Any) -> AutoresetMode:
                 return m
     elif mode in _MODES:
         return mode
-    raise _core.ConfigError(f"invalid `autoreset_mode` = {mode!r}: allowed AutoresetMode.NEXT_STEP or SAME_STEP")
+    raise _core.ConfigError(
+        f"invalid `autoreset_mode` = {mode!r}: allowed AutoresetMode.NEXT_STEP, SAME_STEP or DISABLED"
+    )
 
 
-#: Info fields that are NaN placeholders until the first step of an episode.
-_PLACEHOLDERS = ("rho", "radius", "xi_true", "unobservability_reward")
+#: Info fields that are NaN placeholders where they do not exist (``rho``, ``radius``
+#: until the first step of an episode; ``xi_true`` after a reset, or where not computed).
+_PLACEHOLDERS = ("rho", "radius", "xi_true")
 
 
-def _with_masks(infos: dict[str, np.ndarray], all_true: np.ndarray) -> dict[str, Any]:
+def _with_masks(infos: dict[str, np.ndarray], all_true: np.ndarray, only: np.ndarray | None = None) -> dict[str, Any]:
     """Gymnasium's vectorised infos: every key with its ``_key`` mask. The mask is False where
-    a placeholder field (``rho``, ``radius``, ``xi_true``, ``unobservability_reward``) is NaN,
-    i.e. does not exist yet after a reset; the other keys share one read-only all-True mask."""
+    a placeholder field (``rho``, ``radius``, ``xi_true``) is NaN, i.e. does not exist; the
+    other keys share one read-only all-True mask. ``only``: the envs that report (a masked
+    reset), the others' masks are False."""
     out: dict[str, Any] = {}
     for key, value in infos.items():
         out[key] = value
-        out[f"_{key}"] = ~np.isnan(value) if key in _PLACEHOLDERS else all_true
+        mask = ~np.isnan(value) if key in _PLACEHOLDERS else all_true
+        out[f"_{key}"] = mask if only is None else mask & only
     return out
+
+
+def seed_list(seed: Any, num_envs: int) -> list[int | None]:
+    """One seed (or None) per env, as Gymnasium's vector envs take them: None (every stream
+    continues), an int ``s`` (env ``i`` gets ``s + i``) or a list of ``num_envs`` ints or
+    Nones. Anything else is a :class:`ConfigError` naming ``seed``."""
+    if seed is None:
+        return [None] * num_envs
+    if isinstance(seed, (list, tuple, np.ndarray)):
+        if len(seed) != num_envs:
+            raise _core.ConfigError(
+                f"invalid `seed` = a list of {len(seed)}: allowed an int, None or a list of num_envs = {num_envs} seeds"
+            )
+        return [check_seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
+    s = check_seed(seed)
+    if s + num_envs > 2**64:
+        raise _core.ConfigError(f"invalid `seed` = {s}: allowed s with s + num_envs <= 2**64 (env i gets s + i)")
+    return [s + i for i in range(num_envs)]
+
+
+def reset_mask_of(options: dict[str, Any], num_envs: int) -> np.ndarray | None:
+    """The ``reset_mask`` option (a bool array of shape ``(num_envs,)`` with a True), removed
+    from ``options``; None when absent."""
+    if "reset_mask" not in options:
+        return None
+    mask = options.pop("reset_mask")
+    if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (num_envs,) or not mask.any():
+        raise _core.ConfigError(
+            f"invalid `options.reset_mask` = {mask!r}: allowed a numpy bool array of shape ({num_envs},) with at least one True"
+        )
+    return mask
 
 
 class BatchBuffers:
@@ -86,14 +126,20 @@ class VortexVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` vortex-sampling envs stepped in Rust threads, the GIL released.
 
     Created by ``gymnasium.make_vec(id, num_envs, vectorization_mode="vector_entry_point")``.
-    Env ``i`` is seeded ``seed + i`` by ``reset(seed=seed)``. Observations are written by Rust
-    into one preallocated ``(num_envs, obs_dim)`` float32 array; ``step`` returns copies
-    (``copy=False`` returns the buffers themselves, overwritten by the next call).
+    ``reset(seed=s)`` seeds env ``i`` with ``s + i``; ``reset(seed=[s0, s1, ...])`` gives each
+    env its own seed (None: its stream continues). ``reset(options=...)`` takes the single
+    env's options (``truth``, ``start``, applied to every env reset) and ``reset_mask`` (a bool
+    array: reset only those envs; the others keep their state and observation rows).
+    Observations are written by Rust into one preallocated ``(num_envs, obs_dim)`` float32
+    array; ``step`` returns copies (``copy=False`` returns the buffers themselves,
+    overwritten by the next call).
 
-    Arguments: ``num_envs``; ``autoreset_mode`` (``AutoresetMode.NEXT_STEP``, the default, or
-    ``SAME_STEP``, which puts ``final_obs`` / ``final_info`` in the infos); ``threads``
-    (Rust worker threads, 0 = one per core); ``copy``; ``scenario``, ``config`` and any
-    ``EnvConfig`` field, as for :class:`vortex_gym.VortexSamplingEnv`.
+    Arguments: ``num_envs``; ``autoreset_mode`` (``AutoresetMode.NEXT_STEP``, the default;
+    ``SAME_STEP``, which puts ``final_obs`` / ``final_info`` in the infos; or ``DISABLED``:
+    stepping an ended env raises :class:`~vortex_gym.EpisodeError` before any env moves,
+    reset the ended ones with ``reset(options={"reset_mask": terminated | truncated})``);
+    ``threads`` (Rust worker threads, 0 = one per core); ``copy``; ``scenario``, ``config``
+    and any ``EnvConfig`` field, as for :class:`vortex_gym.VortexSamplingEnv`.
     """
 
     def __init__(
@@ -124,17 +170,21 @@ class VortexVectorEnv(gym.vector.VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
-    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
-        if isinstance(seed, (list, tuple, np.ndarray)):
-            seeds = [check_seed(s) for s in seed]
-            if len(seeds) != self.num_envs or None in seeds or any(s != seeds[0] + i for i, s in enumerate(seeds)):
-                raise _core.ConfigError("invalid `seed` list: allowed an int s (env i gets s + i) or [s, s+1, ...]")
-            seed = seeds[0]
-        seed = check_seed(seed)
-        if seed is not None:
-            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
-        self.core.reset(self._buf.obs, seed)
-        return self._out(self._buf.obs), _with_masks(self.core.infos(), self._buf.all_true)
+    def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
+        seeds = seed_list(seed, self.num_envs)
+        options = dict(options or {})
+        mask = reset_mask_of(options, self.num_envs)
+        first = seeds[0] if mask is None else None
+        if first is not None:
+            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(first)
+        self.core.reset(
+            self._buf.obs,
+            seeds,
+            None if mask is None else mask.tolist(),
+            options_json(options),
+        )
+        infos = _with_masks(self.core.infos(), self._buf.all_true, mask)
+        return self._out(self._buf.obs), infos
 
     def step(self, actions: Any):
         self._buf.step(actions)
