@@ -1,46 +1,42 @@
 //! The one table from `env_core::Error` to the Python exception tree, and the one helper
 //! that runs Rust work with the GIL released, maps its errors and turns panics into
 //! `VortexGymError` (no panic crosses the FFI boundary as anything else).
+//!
+//! The exception classes are defined in Python (`vortex_gym/exceptions.py`, where each
+//! also derives from the matching built-in: `ConfigError` is a `ValueError`, ...) and
+//! imported here with `import_exception!`. [`register`] imports every class once, fallibly,
+//! when `_core` is initialised, so the lazy lookups behind `new_err` cannot fail (and so
+//! cannot panic) afterwards.
 
-use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
-use pyo3::{PyErr, create_exception};
+use pyo3::types::PyType;
+use pyo3::{PyErr, import_exception};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
-create_exception!(vortex_gym, VortexGymError, PyException, "Root of every error raised by vortex_gym.");
-create_exception!(
-    vortex_gym,
-    ConfigError,
-    VortexGymError,
-    "An invalid configuration value or an unknown key; the message names the field and the allowed range."
-);
-create_exception!(
-    vortex_gym,
-    ActionError,
-    VortexGymError,
-    "An action that is not a finite array of the action space's shape; the message names the component."
-);
-create_exception!(
-    vortex_gym,
-    EpisodeError,
-    VortexGymError,
-    "step() on an episode that has ended (or was never reset): call reset() first."
-);
-create_exception!(
-    vortex_gym,
-    ServerError,
-    VortexGymError,
-    "A remote environment server failed or is unreachable."
-);
+/// The Python module that defines the exception classes.
+const MODULE: &str = "vortex_gym.exceptions";
+
+import_exception!(vortex_gym.exceptions, VortexGymError);
+import_exception!(vortex_gym.exceptions, ConfigError);
+import_exception!(vortex_gym.exceptions, UnknownArgumentError);
+import_exception!(vortex_gym.exceptions, ConfigFileError);
+import_exception!(vortex_gym.exceptions, ActionError);
+import_exception!(vortex_gym.exceptions, EpisodeError);
+import_exception!(vortex_gym.exceptions, NumericalError);
+import_exception!(vortex_gym.exceptions, ServerError);
 
 /// The error table: every `env_core::Error` variant to its exception class.
 pub fn to_py(err: env_core::Error) -> PyErr {
     use env_core::Error as E;
     let msg = err.to_string();
     match err {
-        E::Config { .. } | E::Parse { .. } | E::Io { .. } => ConfigError::new_err(msg),
+        E::Config { .. } | E::Parse { .. } => ConfigError::new_err(msg),
+        E::Io { path, .. } => ConfigFileError::new_err((msg, path)),
         E::Action { .. } => ActionError::new_err(msg),
         E::EpisodeFinished { .. } => EpisodeError::new_err(msg),
+        // lead: map Numerical/NeedsReset here:
+        //     E::Numerical { .. } => NumericalError::new_err(msg),
+        //     E::NeedsReset { .. } => EpisodeError::new_err(msg),
     }
 }
 
@@ -72,13 +68,28 @@ fn panic_to_py(payload: Box<dyn std::any::Any + Send>) -> PyErr {
     VortexGymError::new_err(format!("internal error in the Rust core (please report): {what}"))
 }
 
-/// Registers the exception classes in the module.
+/// Reads an imported exception class (from the cache once [`register`] has run).
+type ClassOf = fn(Python<'_>) -> Bound<'_, PyType>;
+
+/// Imports every exception class from [`MODULE`] (an error, not a panic, if one is missing)
+/// and re-exports it from `_core`.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
-    m.add("VortexGymError", py.get_type::<VortexGymError>())?;
-    m.add("ConfigError", py.get_type::<ConfigError>())?;
-    m.add("ActionError", py.get_type::<ActionError>())?;
-    m.add("EpisodeError", py.get_type::<EpisodeError>())?;
-    m.add("ServerError", py.get_type::<ServerError>())?;
+    let module = py.import(MODULE)?;
+    let classes: [(&str, ClassOf); 8] = [
+        ("VortexGymError", |py| py.get_type::<VortexGymError>()),
+        ("ConfigError", |py| py.get_type::<ConfigError>()),
+        ("UnknownArgumentError", |py| py.get_type::<UnknownArgumentError>()),
+        ("ConfigFileError", |py| py.get_type::<ConfigFileError>()),
+        ("ActionError", |py| py.get_type::<ActionError>()),
+        ("EpisodeError", |py| py.get_type::<EpisodeError>()),
+        ("NumericalError", |py| py.get_type::<NumericalError>()),
+        ("ServerError", |py| py.get_type::<ServerError>()),
+    ];
+    for (name, get) in classes {
+        // Checked first, so `get` (whose failure would panic) only reads the cache.
+        module.getattr(name)?.cast_into::<PyType>()?;
+        m.add(name, get(py))?;
+    }
     Ok(())
 }

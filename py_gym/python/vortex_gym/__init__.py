@@ -11,30 +11,38 @@ formation control and the empirical observability gramian. This package exposes 
 - ``vortex_gym.sb3.VortexVecEnv``, a stable-baselines3 ``VecEnv``;
 - ``vortex_gym.baselines``: the paper's observability planner and simple policies.
 
-Every error is a :class:`VortexGymError` (``ConfigError``, ``ActionError``,
-``EpisodeError``, ``ServerError``).
+Every error is a :class:`VortexGymError` and also the matching built-in exception
+(``ConfigError`` is a ``ValueError``, ``EpisodeError`` a ``gymnasium.error.ResetNeeded``,
+...): see :mod:`vortex_gym.exceptions`.
 """
 
 from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
-from ._core import (
+# The exception classes first: the native module imports them when it is initialised.
+from .exceptions import (
     ActionError,
     ConfigError,
+    ConfigFileError,
     EpisodeError,
+    NumericalError,
     ServerError,
+    UnknownArgumentError,
     VortexGymError,
-    __version__,
 )
+from ._core import __version__
 from .envs import VortexSamplingEnv
 from .vector import VortexVectorEnv
 
 __all__ = [
     "ActionError",
     "ConfigError",
+    "ConfigFileError",
     "EpisodeError",
+    "NumericalError",
     "ServerError",
+    "UnknownArgumentError",
     "VortexGymError",
     "VortexSamplingEnv",
     "VortexVectorEnv",

@@ -6,14 +6,32 @@ import numpy as np
 import numpy.typing as npt
 from typing_extensions import final
 
-__all__ = ["VortexGymError", "ConfigError", "ActionError", "EpisodeError", "ServerError", "Env", "Batch", "Policy", "__version__"]
-__version__: str
+from vortex_gym.exceptions import (
+    ActionError as ActionError,
+    ConfigError as ConfigError,
+    ConfigFileError as ConfigFileError,
+    EpisodeError as EpisodeError,
+    NumericalError as NumericalError,
+    ServerError as ServerError,
+    UnknownArgumentError as UnknownArgumentError,
+    VortexGymError as VortexGymError,
+)
 
-class VortexGymError(Exception): ...
-class ConfigError(VortexGymError): ...
-class ActionError(VortexGymError): ...
-class EpisodeError(VortexGymError): ...
-class ServerError(VortexGymError): ...
+__all__ = [
+    "VortexGymError",
+    "ConfigError",
+    "UnknownArgumentError",
+    "ConfigFileError",
+    "ActionError",
+    "EpisodeError",
+    "NumericalError",
+    "ServerError",
+    "Env",
+    "Batch",
+    "Policy",
+    "__version__",
+]
+__version__: str
 
 @final
 class Env:
