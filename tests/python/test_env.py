@@ -129,14 +129,14 @@ def test_config_file_is_accepted(tmp_path):
     assert env.observation_space.shape == (29,)
     _, info = env.reset(seed=1)
     np.testing.assert_allclose(info["truth"], [25.0, 0.4, 0.5])
-    with pytest.raises(vortex_gym.ConfigError, match="cannot read config file"):
+    with pytest.raises(vortex_gym.ConfigFileError, match="cannot read config file"):
         gym.make("vortex_gym/VortexSampling-v0", config=str(tmp_path / "missing.toml"))
 
 
 @pytest.mark.parametrize(
     "kwargs, field",
     [
-        ({"foo": 1}, "unknown field `foo`"),
+        ({"foo": 1}, "unexpected keyword argument 'foo'"),
         ({"dynamics": {"dtt": 0.1}}, "unknown field `dtt`"),
         ({"truth": {"kind": "fixed", "flow": {"model": "rankine", "r_max": 30.0, "v_max": 1.0, "mu": 0.8}}}, "truth.flow.v_max"),
         ({"n_vehicles": 0}, "n_vehicles"),

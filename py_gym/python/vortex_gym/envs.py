@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from typing import Any
@@ -11,9 +12,20 @@ import numpy as np
 from gymnasium import spaces
 
 from . import _core
-from ._core import ActionError
+from .exceptions import ActionError, ConfigError, UnknownArgumentError
 
-__all__ = ["VortexSamplingEnv", "make_core_env", "config_overrides", "check_seed"]
+__all__ = [
+    "VortexSamplingEnv",
+    "make_core_env",
+    "config_overrides",
+    "config_fields",
+    "check_kwargs",
+    "check_seed",
+    "PYTHON_ARGUMENTS",
+]
+
+#: The keyword arguments of :class:`VortexSamplingEnv` that are not config fields.
+PYTHON_ARGUMENTS = frozenset({"scenario", "render_mode", "config", "observation"})
 
 PARAM_NAMES = ("r_max", "v_max", "mu")
 
@@ -33,9 +45,9 @@ def _plain(value: Any, path: str) -> Any:
         return value
     if isinstance(value, float):
         if not math.isfinite(value):
-            raise _core.ConfigError(f"invalid `{path}` = {value}: allowed a finite number")
+            raise ConfigError(f"invalid `{path}` = {value}: allowed a finite number")
         return value
-    raise _core.ConfigError(f"invalid `{path}` = {value!r}: allowed a number, string, bool, list or dict")
+    raise ConfigError(f"invalid `{path}` = {value!r}: allowed a number, string, bool, list or dict")
 
 
 def config_overrides(kwargs: dict[str, Any]) -> str | None:
@@ -50,15 +62,41 @@ def config_overrides(kwargs: dict[str, Any]) -> str | None:
     return json.dumps(_plain(kwargs, ""), allow_nan=False)
 
 
+@functools.cache
+def config_fields() -> frozenset[str]:
+    """The top-level fields of the Rust ``EnvConfig``, read from the core once (the keys of a
+    default env's ``config_json()``), so they never drift from the Rust struct."""
+    return frozenset(json.loads(_core.Env("paper").config_json()))
+
+
+def check_kwargs(kwargs: dict[str, Any], caller: str, extra: frozenset[str] = frozenset()) -> None:
+    """Raises :class:`UnknownArgumentError` (a ``ConfigError`` and a ``TypeError``) worded like
+    Python's own for the first key of ``kwargs`` that is neither a config field nor in ``extra``.
+
+    Parameters
+    ----------
+    kwargs : dict
+        The keyword arguments meant as config overrides.
+    caller : str
+        The callable named in the message, e.g. ``"VortexSamplingEnv.__init__"``.
+    extra : frozenset of str
+        Further accepted names.
+    """
+    allowed = config_fields() | extra
+    for key in kwargs:
+        if key not in allowed:
+            raise UnknownArgumentError(f"{caller}() got an unexpected keyword argument {key!r}")
+
+
 def check_seed(seed: Any, field: str = "seed") -> int | None:
     """``seed`` as an int in ``[0, 2**64)`` (or None), else :class:`ConfigError` naming it."""
     if seed is None:
         return None
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-        raise _core.ConfigError(f"invalid `{field}` = {seed!r}: allowed None or an integer in [0, 2**64)")
+        raise ConfigError(f"invalid `{field}` = {seed!r}: allowed None or an integer in [0, 2**64)")
     seed = int(seed)
     if not 0 <= seed < 2**64:
-        raise _core.ConfigError(f"invalid `{field}` = {seed}: allowed None or an integer in [0, 2**64)")
+        raise ConfigError(f"invalid `{field}` = {seed}: allowed None or an integer in [0, 2**64)")
     return seed
 
 
@@ -156,8 +194,12 @@ class VortexSamplingEnv(gym.Env):
       ``control={"gain": ..., "direction": ±1, "informed": [...]}``, ``action``, ``gramian``,
       ``xi_log10_cap``, ``position_scale``, ``position_clip``.
 
-    Invalid values raise :class:`vortex_gym.ConfigError` naming the field and the allowed
-    range (e.g. a true ``v_max ≥ 1`` breaks the moderate-flow model).
+    Invalid values raise :class:`vortex_gym.ConfigError` (a ``ValueError``) naming the field
+    and the allowed range (e.g. a true ``v_max ≥ 1`` breaks the moderate-flow model); an
+    unknown keyword raises :class:`vortex_gym.UnknownArgumentError` (a ``ConfigError`` and a
+    ``TypeError``, worded like Python's); an unreadable ``config`` file raises
+    :class:`vortex_gym.ConfigFileError` (a ``ConfigError`` and an ``OSError`` with
+    ``filename``).
 
     ## Version History
     - v0: initial release.
@@ -174,9 +216,10 @@ class VortexSamplingEnv(gym.Env):
         **kwargs: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise _core.ConfigError(f"invalid `render_mode` = {render_mode!r}: allowed None or 'rgb_array'")
+            raise ConfigError(f"invalid `render_mode` = {render_mode!r}: allowed None or 'rgb_array'")
         if observation not in ("vector", "dict"):
-            raise _core.ConfigError(f"invalid `observation` = {observation!r}: allowed 'vector' or 'dict'")
+            raise ConfigError(f"invalid `observation` = {observation!r}: allowed 'vector' or 'dict'")
+        check_kwargs(kwargs, f"{type(self).__name__}.__init__")
         self.scenario = scenario
         self.render_mode = render_mode
         self.observation_mode = observation

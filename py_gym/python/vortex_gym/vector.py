@@ -11,7 +11,7 @@ from gymnasium.vector.utils import batch_space
 
 from . import _core
 from ._core import ActionError
-from .envs import check_seed, make_core_env
+from .envs import check_kwargs, check_seed, make_core_env
 
 __all__ = ["VortexVectorEnv", "BatchBuffers"]
 
@@ -107,6 +107,7 @@ class VortexVectorEnv(gym.vector.VectorEnv):
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
+        check_kwargs(kwargs, f"{type(self).__name__}.__init__", extra=frozenset({"observation"}))
         if render_mode is not None:
             raise _core.ConfigError("invalid `render_mode` for the vector env: allowed None (render single envs)")
         if kwargs.get("observation", "vector") != "vector":
