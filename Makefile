@@ -14,7 +14,7 @@ export PYO3_PYTHON := $(CURDIR)/$(VPY)
 # cargo-nextest when present, plain cargo test otherwise.
 NEXTEST := $(shell $(CARGO) nextest --version >/dev/null 2>&1 && echo yes)
 
-.PHONY: bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
+.PHONY: fixtures bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-15s %s\n", $$1, $$2}'
@@ -63,6 +63,12 @@ py-test: develop ## The Python suite (tests/python), stubs checked by mypy's stu
 	cd tests/python && $(CURDIR)/$(VPY) -m pytest -q -W error::UserWarning .
 	cd /tmp && $(CURDIR)/$(VPY) -m mypy.stubtest vortex_gym._core
 	$(VPY) examples/mission.py --out target/smoke/mission.png > /dev/null
+
+FIXTURES := tests/python/fixtures
+fixtures: ## Regenerate the golden rollouts of tests/python/test_parity.py (Rust rollout example)
+	mkdir -p $(FIXTURES)
+	$(CARGO) run $(PROFILE) --locked -p baselines --example rollout -- --scenario paper --policy planner --seeds 0,1 --out $(FIXTURES)/rollout_paper_planner.jsonl > /dev/null
+	$(CARGO) run $(PROFILE) --locked -p baselines --example rollout -- --scenario paper --policy fixed:30,10 --seeds 0,1 --out $(FIXTURES)/rollout_paper_fixed_30_10.jsonl > /dev/null
 
 bench-python: develop ## Steps/s through Python vs the Rust env alone, and make_vec with 1, 2, 4, 8 envs (~30 s)
 	$(VPY) examples/bench_python.py

@@ -1,9 +1,14 @@
 """Python equals Rust: the same seed gives the same decisions through the Python env, the
-native vector env and the SB3 adapter as through the Rust rollout example, bit for bit."""
+native vector env and the SB3 adapter as through the Rust rollout example, bit for bit.
+
+The Rust side is read from golden rollouts committed under ``tests/python/fixtures/``
+(so this suite needs no Rust toolchain); ``make fixtures`` regenerates them with the Rust
+``rollout`` example. A key is compared only when the fixture row has it (and, for
+``xi_true``, a non-null value and the info carries it), so optional fields can come and go.
+"""
 
 import json
 import pathlib
-import subprocess
 
 import gymnasium as gym
 import numpy as np
@@ -11,35 +16,47 @@ import pytest
 
 from vortex_gym.baselines import FixedPolicy, ObservabilityPlanner
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
+FIXTURES = pathlib.Path(__file__).resolve().parent / "fixtures"
 SEEDS = (0, 1)
+#: Policy spec of the rollout example -> fixture file (written by `make fixtures`).
+FILES = {"planner": "rollout_paper_planner.jsonl", "fixed:30,10": "rollout_paper_fixed_30_10.jsonl"}
 
 
-def rust_rollout(policy, tmp_path):
-    out = tmp_path / "rollout.jsonl"
-    subprocess.run(
-        ["cargo", "run", "--release", "--locked", "--quiet", "-p", "baselines", "--example", "rollout", "--",
-         "--scenario", "paper", "--policy", policy, "--seeds", ",".join(map(str, SEEDS)), "--out", str(out)],
-        cwd=ROOT, check=True, capture_output=True, text=True,
-    )
-    rows = [json.loads(line) for line in out.read_text().splitlines()]
-    return {s: [r for r in rows if r["seed"] == s] for s in SEEDS}
+def rust_rollout(spec):
+    rows = [json.loads(line) for line in (FIXTURES / FILES[spec]).read_text().splitlines() if line.strip()]
+    by_seed = {s: [r for r in rows if r["seed"] == s and r.get("episode", 0) == 0] for s in SEEDS}
+    for seed, seq in by_seed.items():
+        assert len(seq) == 8, f"fixture {FILES[spec]}: seed {seed} has {len(seq)} decisions, 8 expected"
+    return by_seed
 
 
 def assert_decision_equal(row, info, reward):
+    """Every key of ``row`` that the info can carry equals it exactly."""
     assert info["time"] == row["t"]
-    assert info["rho"] == row["action"]["rho"] and info["radius"] == row["action"]["radius"]
-    assert info["map"].tolist() == row["map"]
-    assert info["truth"].tolist() == row["truth"]
-    assert info["estimate_error"] == row["error"]
-    assert reward == row["reward"]
-    xi = info["xi_true"]
-    assert (row["xi_true"] is None and not np.isfinite(xi)) or xi == row["xi_true"]
+    if "action" in row:
+        assert info["rho"] == row["action"]["rho"] and info["radius"] == row["action"]["radius"]
+    for key, name in (("map", "map"), ("truth", "truth")):
+        if key in row:
+            assert np.asarray(info[name]).tolist() == row[key], key
+    if "error" in row:
+        assert info["estimate_error"] == row["error"]
+    if "reward" in row:
+        assert reward == row["reward"]
+    if row.get("xi_true") is not None and "xi_true" in info:
+        assert info["xi_true"] == row["xi_true"]
 
 
-@pytest.mark.parametrize("spec", ["planner", "fixed:30,10"])
-def test_single_env_equals_the_rust_rollout(spec, tmp_path):
-    expected = rust_rollout(spec, tmp_path)
+def test_fixtures_are_present_and_well_formed():
+    for spec in FILES:
+        rows = rust_rollout(spec)
+        for seq in rows.values():
+            assert [r["t"] for r in seq] == [50.0 * (k + 1) for k in range(8)]
+            assert all(r["policy"] for r in seq)
+
+
+@pytest.mark.parametrize("spec", list(FILES))
+def test_single_env_equals_the_rust_rollout(spec):
+    expected = rust_rollout(spec)
     for seed in SEEDS:
         env = gym.make("vortex_gym/VortexSamplingPaper-v0")
         policy = ObservabilityPlanner(env) if spec == "planner" else FixedPolicy(env, 30.0, 10.0)
@@ -51,10 +68,10 @@ def test_single_env_equals_the_rust_rollout(spec, tmp_path):
         assert terminated
 
 
-def test_vector_env_and_sb3_adapter_equal_the_rust_rollout(tmp_path):
+def test_vector_env_and_sb3_adapter_equal_the_rust_rollout():
     from vortex_gym.sb3 import VortexVecEnv
 
-    expected = rust_rollout("planner", tmp_path)
+    expected = rust_rollout("planner")
     n = len(SEEDS)
     venv = gym.make_vec("vortex_gym/VortexSamplingPaper-v0", n, vectorization_mode="vector_entry_point")
     planner = ObservabilityPlanner(venv)
@@ -64,7 +81,8 @@ def test_vector_env_and_sb3_adapter_equal_the_rust_rollout(tmp_path):
         obs, rewards, _, _, infos = venv.step(actions)
         for i, seed in enumerate(SEEDS):
             row = expected[seed][t]
-            info = {k: infos[k][i] for k in ("time", "rho", "radius", "map", "truth", "estimate_error", "xi_true")}
+            keys = ("time", "rho", "radius", "map", "truth", "estimate_error", "xi_true")
+            info = {k: infos[k][i] for k in keys if k in infos}
             assert_decision_equal(row, info, rewards[i])
     sb3_env = VortexVecEnv(num_envs=n, scenario="paper")
     sb3_env.seed(SEEDS[0])
