@@ -8,7 +8,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from . import _core
-from .envs import check_seed
+from .envs import check_kwargs, check_seed
 from .vector import BatchBuffers
 
 __all__ = ["VortexVecEnv"]
@@ -26,6 +26,7 @@ class VortexVecEnv(VecEnv):
     """
 
     def __init__(self, num_envs: int = 4, scenario: str = "paper", threads: int = 0, config: str | None = None, **kwargs: Any):
+        check_kwargs(kwargs, f"{type(self).__name__}.__init__")
         self._buf = BatchBuffers(num_envs, scenario, config, threads, "same_step", kwargs)
         self.core = self._buf.core
         # Attributes the VecEnv API reads per env (get_attr / set_attr); needed by the base
