@@ -102,7 +102,7 @@ class BaselinePolicy:
         plan = self.core_policy.last_plan()
         setter = getattr(self._owner, "set_plan", None)
         if plan is not None and setter is not None:
-            setter(plan["rho"], plan["xi"])
+            setter(plan["rho"], plan["xi"], analysis=plan)
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.name}>"

@@ -241,7 +241,7 @@ class VortexSamplingEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         if render_mode == "rgb_array":
             self.core.set_record_trajectory(True)
-        self._last_plan: tuple[np.ndarray, np.ndarray] | None = None
+        self._last_plan: tuple[np.ndarray, np.ndarray] | dict[str, Any] | None = None
 
     # Gymnasium API ---------------------------------------------------------------------
 
@@ -276,9 +276,16 @@ class VortexSamplingEnv(gym.Env):
             out[f"marginal_{name}"] = np.asarray(marg, dtype=np.float32)
         return out
 
-    def set_plan(self, rho: np.ndarray, xi: np.ndarray) -> None:
-        """Record the ξ-versus-ρ curve of the current plan, drawn in panel (c) by ``render()``."""
-        self._last_plan = (np.asarray(rho, dtype=np.float64), np.asarray(xi, dtype=np.float64))
+    def set_plan(self, rho: np.ndarray, xi: np.ndarray, analysis: dict[str, Any] | None = None) -> None:
+        """Record the ξ-versus-ρ curve of the current plan, drawn in panel (c) by ``render()``.
+
+        ``analysis``, the planner's full dict (``Policy.last_plan()``), adds its time, chosen
+        candidate and estimate; without it they are taken from the env's current state.
+        """
+        if analysis is not None:
+            self._last_plan = dict(analysis)
+        else:
+            self._last_plan = (np.asarray(rho, dtype=np.float64), np.asarray(xi, dtype=np.float64))
 
     @property
     def config(self) -> dict[str, Any]:
