@@ -62,7 +62,6 @@ import math
 import os
 import platform
 import shlex
-import statistics
 import subprocess
 import sys
 import time
@@ -70,6 +69,9 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchutil import cpu_busy, loadavg, median, time_ms  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT_DIR = ROOT / "target" / "bench_numpy"
@@ -509,39 +511,6 @@ def rust_run(args: argparse.Namespace, out: Path, record: bool) -> dict[str, Any
     return json.loads(out.read_text())
 
 
-def cpu_busy(seconds: float = 0.5) -> float:
-    """Fraction of the machine's CPU time busy over `seconds` while this script sleeps."""
-
-    def snap() -> tuple[int, int]:
-        with open("/proc/stat") as f:
-            v = [int(t) for t in f.readline().split()[1:]]
-        return sum(v), v[3] + (v[4] if len(v) > 4 else 0)
-
-    try:
-        t0, i0 = snap()
-        time.sleep(seconds)
-        t1, i1 = snap()
-    except OSError:
-        return float("nan")
-    return 1.0 - (i1 - i0) / max(1, t1 - t0)
-
-
-def loadavg() -> str:
-    try:
-        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
-    except OSError:
-        return "n/a"
-
-
-def time_ms(fn: Callable[[], Any], repeats: int) -> list[float]:
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append((time.perf_counter() - t0) * 1e3)
-    return out
-
-
 # ------------------------------------------------------------------------------------------
 # Agreement checks
 # ------------------------------------------------------------------------------------------
@@ -743,16 +712,16 @@ def main() -> int:
     log("NumPy timings:")
     reps = max(1, args.repeats)
     t_acc = time_ms(lambda: run_segment(doc, st, AccumulatorFilter(grid), noise, steps), reps)
-    log(f"  (a) accumulator, windowed MAP: {statistics.median(t_acc):.1f} ms")
+    log(f"  (a) accumulator, windowed MAP: {median(t_acc):.1f} ms")
     t_accf = time_ms(lambda: run_segment(doc, st, AccumulatorFilter(grid, full_argmax=True), noise, steps), reps)
-    log(f"  (a') accumulator, full-grid argmax MAP: {statistics.median(t_accf):.1f} ms")
+    log(f"  (a') accumulator, full-grid argmax MAP: {median(t_accf):.1f} ms")
     k = max(1, min(args.brute_steps, steps))
     t_brute_k = time_ms(lambda: run_segment(doc, st, BruteForceFilter(grid), noise, k), max(1, min(reps, 2)))
     t_brute = [t * steps / k for t in t_brute_k]
-    log(f"  (b) brute force, {k} steps: {statistics.median(t_brute_k):.1f} ms"
-        f" -> {statistics.median(t_brute):.0f} ms for {steps}")  # fmt: skip
+    log(f"  (b) brute force, {k} steps: {median(t_brute_k):.1f} ms"
+        f" -> {median(t_brute):.0f} ms for {steps}")  # fmt: skip
     t_plan = time_ms(lambda: planner_sweep(doc["planner"], st), reps)
-    log(f"  (c) planner sweep: {statistics.median(t_plan):.1f} ms")
+    log(f"  (c) planner sweep: {median(t_plan):.1f} ms")
     busy["after numpy"] = cpu_busy()
     load["after numpy"] = loadavg()
 
@@ -770,7 +739,7 @@ def main() -> int:
     gen_steps = int(doc["timing"]["segment_generic"]["steps"])
     r_p1 = pooled(lambda d: d["planner"]["timing"]["threads_1"]["repeats_ms"])
     r_p2 = pooled(lambda d: d["planner"]["timing"]["threads_2"]["repeats_ms"])
-    med = statistics.median
+    med = median
     halves = lambda key: " / ".join(f"{d['timing'][key]['median_ms']:.2f}" for d in (doc, doc2))  # noqa: E731
     phalves = lambda key: " / ".join(f"{d['planner']['timing'][key]['median_ms']:.0f}" for d in (doc, doc2))  # noqa: E731
 

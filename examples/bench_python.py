@@ -33,7 +33,6 @@ import json
 import os
 import platform
 import shlex
-import statistics
 import subprocess
 import sys
 import time
@@ -48,6 +47,8 @@ import vortex_gym
 from vortex_gym import _core
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benches"))
+from benchutil import cpu_busy, half_range, median  # noqa: E402
 ENV_ID = "vortex_gym/VortexSamplingPaper-v0"
 SCENARIO = "paper"
 #: ρ = 30, R = 10 under the default action bounds (bench_env's default action).
@@ -81,25 +82,6 @@ VEC_SIZES = (1, 2, 4, 8)
 
 CARGO_BASE = ["cargo", "run", "--release", "--locked", "-q", "-p", "env_core", "--example", "bench_env", "--"]
 COMMANDS: list[str] = []
-
-
-def cpu_busy(seconds: float = 0.5) -> float:
-    """Fraction of the machine's CPU time spent busy over ``seconds`` (while this script
-    sleeps): other work competing with the benchmark. NaN where /proc/stat is missing."""
-
-    def sample() -> tuple[int, int]:
-        with open("/proc/stat") as f:
-            v = [int(x) for x in f.readline().split()[1:]]
-        idle = v[3] + (v[4] if len(v) > 4 else 0)
-        return sum(v), idle
-
-    try:
-        t0, i0 = sample()
-        time.sleep(seconds)
-        t1, i1 = sample()
-    except OSError:
-        return float("nan")
-    return 1.0 - (i1 - i0) / max(1, t1 - t0)
 
 
 def log(msg: str) -> None:
@@ -277,10 +259,6 @@ def breakdown(overrides: dict[str, Any], n_vec: int = 4) -> dict[str, float]:
 # Run --------------------------------------------------------------------------------------
 
 
-def half_range(xs: list[float]) -> float:
-    return (max(xs) - min(xs)) / 2 if xs else float("nan")
-
-
 def rotated(items: list[str], k: int) -> list[str]:
     """``items`` rotated by ``k``: the sides take turns at going first."""
     k %= len(items)
@@ -294,19 +272,19 @@ def summarize(rounds_rust: list[list[float]], rounds_py: list[list[float]]) -> d
     """
     r_all = [x for r in rounds_rust for x in r]
     p_all = [x for r in rounds_py for x in r]
-    paired = [statistics.median(p) - statistics.median(r) for r, p in zip(rounds_rust, rounds_py)]
-    medians = [statistics.median(r) for r in rounds_rust]
+    paired = [median(p) - median(r) for r, p in zip(rounds_rust, rounds_py)]
+    medians = [median(r) for r in rounds_rust]
     return {
-        "rust_us": statistics.median(r_all),
-        "py_us": statistics.median(p_all),
+        "rust_us": median(r_all),
+        "py_us": median(p_all),
         "rust_min_us": min(r_all),
         "py_min_us": min(p_all),
-        "overhead_us": statistics.median(paired),
+        "overhead_us": median(paired),
         "overhead_min_us": min(p_all) - min(r_all),
         "overhead_rounds_us": paired,
         "rust_round_medians": medians,
         "noise_us": half_range(medians),
-        "py_noise_us": half_range([statistics.median(p) for p in rounds_py]),
+        "py_noise_us": half_range([median(p) for p in rounds_py]),
     }
 
 
