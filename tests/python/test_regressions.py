@@ -14,9 +14,9 @@ def test_fortran_order_buffers_are_rejected_not_scrambled():
     batch = _core.Batch([env.core.config_json()] * 2, 1, "next_step")
     obs_f = np.zeros((2, 33), dtype=np.float32, order="F")
     with pytest.raises(vortex_gym.ConfigError, match="C-contiguous"):
-        batch.reset(obs_f, 0)
+        batch.reset(obs_f, [0, 1])
     obs = np.zeros((2, 33), dtype=np.float32)
-    batch.reset(obs, 0)
+    batch.reset(obs, [0, 1])
     actions_f = np.asfortranarray(np.array([[-1.0, -1.0], [1.0, 1.0]]))
     r, t, u = np.zeros(2), np.zeros(2, dtype=bool), np.zeros(2, dtype=bool)
     with pytest.raises(vortex_gym.ConfigError, match="actions"):
