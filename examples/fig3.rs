@@ -21,9 +21,9 @@
 //! cargo run --release -p baselines --example fig3 -- [--centring central|nominal] [--out PATH]
 //! ```
 
-use baselines::{Horizon, ObservabilityPlanner, PlannerConfig, PlannerInput, PlannerStart};
+use baselines::{Horizon, ObservabilityPlanner, PlannerConfig, PlannerStart};
 use env_core::closed_loop::DynamicsConfig;
-use env_core::env::{ActionBounds, ControlConfig};
+use env_core::env::{ActionBounds, AgentView, ControlConfig};
 use env_core::flow::{AnyFlow, RankineVortex};
 use env_core::gramian::{Centring, ControlFlow, GramianConfig};
 use serde_json::json;
@@ -72,11 +72,12 @@ fn curve(eps: f64, centring: Centring) -> Result<serde_json::Value, String> {
     };
     let planner = ObservabilityPlanner::new(config).map_err(|e| e.to_string())?;
     let control = ControlConfig::default();
-    let input = PlannerInput {
+    let input = AgentView {
         time: 0.0,
         t_opt: 2.0 * PI * RADIUS,
         states: &[],
         estimate: &OMEGA,
+        filter: None,
         model: AnyFlow::Rankine(RankineVortex),
         dynamics: DynamicsConfig::default(),
         control: &control,

@@ -31,9 +31,9 @@
 //! cargo run --release -p baselines --example fig5 -- [--out out/fig5.json]
 //! ```
 
-use baselines::{Horizon, ObservabilityPlanner, PlannerConfig, PlannerInput, PlannerStart};
+use baselines::{Horizon, ObservabilityPlanner, PlannerConfig, PlannerStart};
 use env_core::closed_loop::DynamicsConfig;
-use env_core::env::{ActionBounds, ControlConfig};
+use env_core::env::{ActionBounds, AgentView, ControlConfig};
 use env_core::flow::{AnyFlow, RankineVortex};
 use env_core::gramian::GramianConfig;
 use serde_json::json;
@@ -57,11 +57,12 @@ fn run(out: &str) -> Result<(), String> {
     let planner = ObservabilityPlanner::new(config.clone()).map_err(e)?;
     let control = ControlConfig::default();
     let gramian = GramianConfig::default();
-    let input = PlannerInput {
+    let input = AgentView {
         time: 0.0,
         t_opt: 50.0,
         states: &[],
         estimate: &OMEGA,
+        filter: None,
         model: AnyFlow::Rankine(RankineVortex),
         dynamics: DynamicsConfig::default(),
         control: &control,

@@ -154,7 +154,7 @@ fn run(seed: u64, out_dir: &str) -> Result<(), String> {
         }
     }
     // Fig. 8(c): the analysis the planner makes at t = 400 s on the final estimate.
-    let last = planner.plan_view(&env.agent_view()).map_err(e)?;
+    let last = planner.plan(&env.agent_view()).map_err(e)?;
     let r_max = env.info().truth[0];
     println!(
         "  t = {t_final}: estimate {:?}, error {:.4}; analysis rho* = {} (rho*/r_max = {:.3}, R/r_max = {:.3})",

@@ -16,18 +16,17 @@
 //! ```
 #![allow(missing_docs)]
 
-use baselines::{ObservabilityPlanner, PlannerInput};
+use baselines::ObservabilityPlanner;
 use criterion::{Criterion, criterion_group, criterion_main};
-use env_core::env::{Env, EnvConfig};
+use env_core::env::{AgentView, Env, EnvConfig};
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
     let mut env = Env::new(EnvConfig::paper()).expect("paper config");
     let mut obs = vec![0.0; env.obs_dim()];
     env.reset(Some(2012), &mut obs).expect("reset");
-    let view = env.agent_view();
-    let initial = PlannerInput::from(&view);
-    let converged = PlannerInput { estimate: &[30.0, 0.5, 0.8], ..initial };
+    let initial = env.agent_view();
+    let converged = AgentView { estimate: &[30.0, 0.5, 0.8], ..initial };
     let planner = ObservabilityPlanner::paper();
     assert_eq!(planner.config().candidates().len(), 41);
     c.bench_function("planner_sweep_41_n5_50s", |b| {

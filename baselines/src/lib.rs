@@ -40,7 +40,7 @@ pub mod progress;
 
 pub use env_core::{Error, Result};
 pub use planner::{
-    CandidateResult, Horizon, Metric, ObservabilityPlanner, Plan, PlannerConfig, PlannerInput, PlannerStart,
+    CandidateResult, Horizon, Metric, ObservabilityPlanner, Plan, PlannerConfig, PlannerStart,
 };
 pub use policy::{FixedPolicy, RandomPolicy, parse_policy};
 

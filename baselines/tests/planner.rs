@@ -2,12 +2,10 @@
 //! blindness to the truth, determinism across thread counts, metrics, the fallback, and
 //! named errors.
 
-use baselines::{
-    Horizon, Metric, ObservabilityPlanner, Plan, PlannerConfig, PlannerInput, PlannerStart, Policy,
-};
+use baselines::{Horizon, Metric, ObservabilityPlanner, Plan, PlannerConfig, PlannerStart, Policy};
 use env_core::closed_loop::DynamicsConfig;
 use env_core::config::StartConfig;
-use env_core::env::{ActionBounds, ControlConfig, Env, EnvConfig, TruthConfig};
+use env_core::env::{ActionBounds, AgentView, ControlConfig, Env, EnvConfig, TruthConfig};
 use env_core::flow::{AnyFlow, FlowConfig, RankineVortex};
 use env_core::formation::FormationConfig;
 use env_core::gramian::{ClosedLoopSystem, ControlFlow, GramianConfig, sweep_with};
@@ -26,12 +24,13 @@ fn fig3_planner(step: f64) -> ObservabilityPlanner {
     .unwrap()
 }
 
-fn fig3_input(control: &ControlConfig) -> PlannerInput<'_> {
-    PlannerInput {
+fn fig3_input(control: &ControlConfig) -> AgentView<'_> {
+    AgentView {
         time: 0.0,
         t_opt: 50.0,
         states: &[],
         estimate: &FIG3_OMEGA,
+        filter: None,
         model: AnyFlow::Rankine(RankineVortex),
         dynamics: DynamicsConfig::default(),
         control,
@@ -95,7 +94,7 @@ fn paper_env(truth: [f64; 3]) -> Env {
 fn plan_after_reset(env: &mut Env, seed: u64, planner: &ObservabilityPlanner) -> Plan {
     let mut obs = vec![0.0; env.obs_dim()];
     env.reset(Some(seed), &mut obs).unwrap();
-    planner.plan_view(&env.agent_view()).unwrap()
+    planner.plan(&env.agent_view()).unwrap()
 }
 
 /// Two episodes that differ only in the true flow (same seed: same start, same initial
@@ -124,9 +123,9 @@ fn plan_is_identical_for_any_thread_count() {
     let view = env.agent_view();
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-    let p1 = one.install(|| planner.plan_view(&view).unwrap());
-    let p2 = two.install(|| planner.plan_view(&view).unwrap());
-    let p3 = planner.plan_view(&view).unwrap();
+    let p1 = one.install(|| planner.plan(&view).unwrap());
+    let p2 = two.install(|| planner.plan(&view).unwrap());
+    let p3 = planner.plan(&view).unwrap();
     assert_eq!(p1, p2);
     assert_eq!(p1, p3);
     // The estimate after 50 s of data differs from the random initial draw.
@@ -172,7 +171,7 @@ fn all_singular_falls_back_to_the_largest_sigma_max() {
     let control = ControlConfig::default();
     let states = StartConfig::Cluster { centre: [0.0, 70.0], spread: 10.0 }
         .sample(5, &mut <env_core::Rng as rand::SeedableRng>::seed_from_u64(3));
-    let input = PlannerInput { states: &states, estimate: &estimate, ..fig3_input(&control) };
+    let input = AgentView { states: &states, estimate: &estimate, ..fig3_input(&control) };
     let plan = ObservabilityPlanner::paper().plan(&input).unwrap();
     assert!(plan.candidates.iter().all(|c| c.metrics.singular), "{:?}", plan.curve().xi);
     assert!(plan.fallback);
@@ -182,7 +181,7 @@ fn all_singular_falls_back_to_the_largest_sigma_max() {
     eprintln!("fallback: rho = {}", plan.rho());
     // The same input with a plausible estimate has usable candidates and no fallback.
     let estimate = [30.0, 0.5, 0.8];
-    let plan = ObservabilityPlanner::paper().plan(&PlannerInput { estimate: &estimate, ..input }).unwrap();
+    let plan = ObservabilityPlanner::paper().plan(&AgentView { estimate: &estimate, ..input }).unwrap();
     assert!(!plan.fallback && !plan.best().metrics.singular);
 }
 
@@ -193,7 +192,7 @@ fn estimate_at_unit_flow_speed_still_plans() {
     let control = ControlConfig::default();
     let states = StartConfig::Cluster { centre: [0.0, 70.0], spread: 10.0 }
         .sample(5, &mut <env_core::Rng as rand::SeedableRng>::seed_from_u64(4));
-    let input = PlannerInput { states: &states, estimate: &estimate, ..fig3_input(&control) };
+    let input = AgentView { states: &states, estimate: &estimate, ..fig3_input(&control) };
     let config = PlannerConfig { rho: vec![20.0, 40.0, 60.0], ..PlannerConfig::paper() };
     let plan = ObservabilityPlanner::new(config).unwrap().plan(&input).unwrap();
     assert_eq!(plan.candidates.len(), 3);
@@ -250,19 +249,19 @@ fn bad_settings_are_named_errors() {
     // At plan time: candidates outside the action bounds, a bad estimate, a bad T_opt.
     let control = ControlConfig::default();
     let states = [env_core::vehicle::VehicleState::new(0.0, 70.0, 0.0)];
-    let input = PlannerInput { states: &states, ..fig3_input(&control) };
+    let input = AgentView { states: &states, ..fig3_input(&control) };
     let wide = ObservabilityPlanner::new(PlannerConfig { rho: vec![10.0, 90.0], ..p() }).unwrap();
     assert_eq!(wide.plan(&input).unwrap_err().field(), Some("planner.rho[1]"));
     let big = ObservabilityPlanner::new(PlannerConfig { radius: vec![50.0], ..p() }).unwrap();
     assert_eq!(big.plan(&input).unwrap_err().field(), Some("planner.radius[0]"));
     let bad = [f64::NAN, 0.5, 0.8];
-    let e = ObservabilityPlanner::paper().plan(&PlannerInput { estimate: &bad, ..input }).unwrap_err();
+    let e = ObservabilityPlanner::paper().plan(&AgentView { estimate: &bad, ..input }).unwrap_err();
     assert_eq!(e.field(), Some("estimate.r_max"));
-    let e = ObservabilityPlanner::paper().plan(&PlannerInput { t_opt: 0.0, ..input }).unwrap_err();
+    let e = ObservabilityPlanner::paper().plan(&AgentView { t_opt: 0.0, ..input }).unwrap_err();
     assert_eq!(e.field(), Some("t_opt"));
     // Informed flags for 5 vehicles but one state.
     let five = ControlConfig { informed: Some(vec![true; 5]), ..ControlConfig::default() };
-    let e = ObservabilityPlanner::paper().plan(&PlannerInput { control: &five, ..input }).unwrap_err();
+    let e = ObservabilityPlanner::paper().plan(&AgentView { control: &five, ..input }).unwrap_err();
     assert!(e.field().is_some_and(|f| f.starts_with("control")), "{e}");
 }
 

@@ -430,6 +430,10 @@ pub struct StepInfo {
 /// What an agent could know at a decision point: the vehicles, the estimate and posterior,
 /// and the settings that shape the closed loop — never the true flow. Planners receive this
 /// type, so they cannot read the truth by construction.
+///
+/// [`Env::agent_view`] fills every field. A view can also be written by hand for an analysis
+/// from chosen states and a chosen estimate (the Fig. 3 / Fig. 5 sweeps of the planner),
+/// with `filter: None` as there is no posterior.
 #[derive(Clone, Copy, Debug)]
 pub struct AgentView<'a> {
     /// Mission time (time).
@@ -441,8 +445,9 @@ pub struct AgentView<'a> {
     /// The estimate `Ω̂` the controller flies on (the MAP; the random initial draw before
     /// the first measurement).
     pub estimate: &'a [f64],
-    /// The posterior.
-    pub filter: &'a GridFilter,
+    /// The posterior (`Some` from [`Env::agent_view`]; `None` for a view written by hand
+    /// without one).
+    pub filter: Option<&'a GridFilter>,
     /// The flow model (its parameters are unknown to the agent).
     pub model: AnyFlow,
     /// Integration and actuation settings.
@@ -714,7 +719,7 @@ impl Env {
             t_opt: self.config.t_opt,
             states: self.sim.states(),
             estimate: &self.map,
-            filter: &self.filter,
+            filter: Some(&self.filter),
             model: *self.sim.model(),
             dynamics: self.config.dynamics,
             control: &self.config.control,

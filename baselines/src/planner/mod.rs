@@ -23,15 +23,16 @@
 //! |---|---|---|
 //! | `mod.rs` | [`ObservabilityPlanner`] (one decision: check, sweep, choose) and its [`Policy`] impl | Table 1 |
 //! | `config.rs` | [`PlannerConfig`] (candidate grid `ρ × R`), [`Metric`], [`Horizon`], [`PlannerStart`] | (19), (20), (37) |
-//! | `sweep.rs` | input checks; each candidate's nominal closed loop on `Ω̂` and its gramian, swept in parallel | (1), (21) |
+//! | `sweep.rs` | checks of the view; each candidate's nominal closed loop on `Ω̂` and its gramian, swept in parallel | (1), (21) |
 //! | `plan.rs` | [`CandidateResult`], [`Plan`], [`PlanCurve`], [`choose`] (argmin and the fallback) | (37) |
 //!
 //! # What the planner sees
-//! [`ObservabilityPlanner::plan`] takes a [`PlannerInput`]: vehicle states, the estimate,
-//! the flow model (its family, not its parameters) and the settings of the closed loop and
-//! of the gramian. The only ways to get one are [`PlannerInput::from`] an
-//! [`AgentView`] (which has no truth) or writing the fields by hand; neither type has a
-//! field for the true flow, so the planner cannot use it.
+//! [`ObservabilityPlanner::plan`] takes an [`AgentView`]: vehicle states, the estimate, the
+//! flow model (its family, not its parameters) and the settings of the closed loop and of
+//! the gramian. [`env_core::env::Env::agent_view`] gives one at a decision; the Fig. 3 /
+//! Fig. 5 sweeps write one by hand (`filter: None`, chosen states and estimate). The type has
+//! no field for the true flow, so the planner cannot use it. The posterior
+//! ([`AgentView::filter`]) is not used: the planner needs only its MAP, the estimate.
 //!
 //! # Singular candidates and the fallback
 //! A candidate whose gramian is singular
@@ -65,54 +66,8 @@ pub use plan::{CandidateResult, Plan, PlanCurve, choose};
 
 use crate::Policy;
 use env_core::Result;
-use env_core::closed_loop::DynamicsConfig;
 use env_core::config::Validate;
-use env_core::env::{ActionBounds, AgentView, ControlConfig, formation_to_action};
-use env_core::flow::AnyFlow;
-use env_core::gramian::GramianConfig;
-use env_core::vehicle::VehicleState;
-
-/// What the planner may know at a decision: everything of an [`AgentView`] the closed loop
-/// needs, and no truth (there is no field for it).
-#[derive(Clone, Copy, Debug)]
-pub struct PlannerInput<'a> {
-    /// Mission time (time), recorded in the plan.
-    pub time: f64,
-    /// Decision interval `T_opt` (time): the default horizon.
-    pub t_opt: f64,
-    /// Current vehicle states (the initial condition of every candidate simulation).
-    pub states: &'a [VehicleState],
-    /// The current estimate `Ω̂` (the MAP): the nominal flow of the gramian, and the flow
-    /// the controller flies on.
-    pub estimate: &'a [f64],
-    /// The flow model (the family; its parameters are the estimate).
-    pub model: AnyFlow,
-    /// Integration and actuation settings.
-    pub dynamics: DynamicsConfig,
-    /// Controller settings (gain, turning direction, law, informed flags).
-    pub control: &'a ControlConfig,
-    /// Physical bounds of the action: every candidate must lie inside.
-    pub action: ActionBounds,
-    /// Gramian settings (`ε`, floor, centring, controller flow of the perturbed runs); the
-    /// horizon is the planner's ([`PlannerConfig::horizon`]).
-    pub gramian: GramianConfig,
-}
-
-impl<'a> From<&AgentView<'a>> for PlannerInput<'a> {
-    fn from(view: &AgentView<'a>) -> Self {
-        Self {
-            time: view.time,
-            t_opt: view.t_opt,
-            states: view.states,
-            estimate: view.estimate,
-            model: view.model,
-            dynamics: view.dynamics,
-            control: view.control,
-            action: view.action,
-            gramian: view.gramian,
-        }
-    }
-}
+use env_core::env::{AgentView, formation_to_action};
 
 /// The observability planner (module docs). As a [`Policy`] it plans at every call of
 /// [`Policy::act`] and keeps the last [`Plan`].
@@ -139,27 +94,22 @@ impl ObservabilityPlanner {
         &self.config
     }
 
-    /// [`ObservabilityPlanner::plan`] on what an agent view holds.
-    pub fn plan_view(&self, view: &AgentView<'_>) -> Result<Plan> {
-        self.plan(&PlannerInput::from(view))
-    }
-
     /// Table 1's analysis at one decision (module docs): every candidate's gramian about the
-    /// estimate, and the choice. A pure function of `input` and the settings.
+    /// estimate, and the choice. A pure function of `view` and the settings.
     ///
     /// Errors (named fields): an estimate outside the model's domain, a candidate outside
     /// the action bounds, a non-positive `T_opt` with the default horizon, a state count
     /// that does not fit the controller's informed flags, a gramian that cannot be formed.
-    pub fn plan(&self, input: &PlannerInput<'_>) -> Result<Plan> {
+    pub fn plan(&self, view: &AgentView<'_>) -> Result<Plan> {
         let cfg = &self.config;
-        sweep::check_input(cfg, input)?;
-        let candidates = sweep::evaluate(cfg, input)?;
+        sweep::check_view(cfg, view)?;
+        let candidates = sweep::evaluate(cfg, view)?;
         let (chosen, fallback) = choose(&candidates);
         let c = &candidates[chosen];
-        let action = formation_to_action(&input.action, c.rho, c.radius);
+        let action = formation_to_action(&view.action, c.rho, c.radius);
         Ok(Plan {
-            time: input.time,
-            estimate: input.estimate.to_vec(),
+            time: view.time,
+            estimate: view.estimate.to_vec(),
             metric: cfg.metric,
             candidates,
             chosen,
@@ -185,7 +135,7 @@ impl Policy for ObservabilityPlanner {
     /// Plans on the view ([`ObservabilityPlanner::plan`]) and returns the chosen
     /// formation's action; the observation is not used.
     fn act(&mut self, _obs: &[f32], view: &AgentView<'_>) -> Result<[f64; 2]> {
-        let plan = self.plan_view(view)?;
+        let plan = self.plan(view)?;
         let action = plan.action;
         self.last = Some(plan);
         Ok(action)

@@ -4,23 +4,23 @@
 //! candidates are swept in parallel on rayon's pool ([`sweep_formations`], [`sweep_with`]),
 //! results collected in candidate order.
 
-use super::PlannerInput;
 use super::config::{Horizon, PlannerConfig, PlannerStart};
 use super::plan::CandidateResult;
 use env_core::closed_loop::ClosedLoop;
+use env_core::env::AgentView;
 use env_core::flow::{AnyFlow, FlowModel, Vec2};
 use env_core::formation::{FormationControl, state_on_circle};
 use env_core::gramian::{ClosedLoopSystem, Gramian, sweep_formations, sweep_with};
 use env_core::vehicle::VehicleState;
 use env_core::{Error, Result};
 
-/// Checks that the input fits the settings: an estimate in the model's domain, every
+/// Checks that the view fits the settings: an estimate in the model's domain, every
 /// candidate inside the action bounds, a positive `T_opt` when it is the horizon.
-pub(super) fn check_input(cfg: &PlannerConfig, input: &PlannerInput<'_>) -> Result<()> {
-    let model = input.model;
-    model.validate(input.estimate).map_err(|e| e.in_field("estimate"))?;
-    let [rho_lo, rho_hi] = input.action.rho;
-    let [r_lo, r_hi] = input.action.radius;
+pub(super) fn check_view(cfg: &PlannerConfig, view: &AgentView<'_>) -> Result<()> {
+    let model = view.model;
+    model.validate(view.estimate).map_err(|e| e.in_field("estimate"))?;
+    let [rho_lo, rho_hi] = view.action.rho;
+    let [r_lo, r_hi] = view.action.radius;
     for (k, &rho) in cfg.rho.iter().enumerate() {
         if !(rho_lo <= rho && rho <= rho_hi) {
             return Err(Error::config(
@@ -39,8 +39,8 @@ pub(super) fn check_input(cfg: &PlannerConfig, input: &PlannerInput<'_>) -> Resu
             ));
         }
     }
-    if cfg.horizon == Horizon::TOpt && !(input.t_opt.is_finite() && input.t_opt > 0.0) {
-        return Err(Error::config("t_opt", input.t_opt, "(0, +inf) (the planner's horizon)"));
+    if cfg.horizon == Horizon::TOpt && !(view.t_opt.is_finite() && view.t_opt > 0.0) {
+        return Err(Error::config("t_opt", view.t_opt, "(0, +inf) (the planner's horizon)"));
     }
     Ok(())
 }
@@ -48,9 +48,9 @@ pub(super) fn check_input(cfg: &PlannerConfig, input: &PlannerInput<'_>) -> Resu
 /// Every candidate's gramian (21) and score, in [`PlannerConfig::candidates`] order.
 /// Candidates sharing a horizon are swept together (all of them, or one group per radius
 /// with [`Horizon::Orbits`]); with [`PlannerStart::Current`] every candidate starts from a
-/// copy of one template closed loop on the input's states.
-pub(super) fn evaluate(cfg: &PlannerConfig, input: &PlannerInput<'_>) -> Result<Vec<CandidateResult>> {
-    let mut gcfg = input.gramian;
+/// copy of one template closed loop on the view's states.
+pub(super) fn evaluate(cfg: &PlannerConfig, view: &AgentView<'_>) -> Result<Vec<CandidateResult>> {
+    let mut gcfg = view.gramian;
     if let Some(e) = cfg.eps_fraction {
         gcfg.eps_fraction = e;
     }
@@ -64,18 +64,18 @@ pub(super) fn evaluate(cfg: &PlannerConfig, input: &PlannerInput<'_>) -> Result<
     let template = match &cfg.start {
         PlannerStart::Current => {
             let (rho, radius) = (cfg.rho[0], cfg.radius[0]);
-            Some(nominal_system(input, input.states.to_vec(), rho, radius)?)
+            Some(nominal_system(view, view.states.to_vec(), rho, radius)?)
         }
         PlannerStart::OnCircle { .. } => None,
     };
     let mut candidates = Vec::with_capacity(cfg.rho.len() * cfg.radius.len());
     for group in &groups {
         let mut g = gcfg;
-        g.horizon = cfg.horizon.for_radius(input.t_opt, group[0].1);
+        g.horizon = cfg.horizon.for_radius(view.t_opt, group[0].1);
         let results: Vec<Result<Gramian>> = match (&cfg.start, &template) {
             (PlannerStart::Current, Some(system)) => sweep_formations(system, group, &g),
             (PlannerStart::OnCircle { angles }, _) => {
-                sweep_with(group, |&(rho, radius)| on_circle_system(input, angles, rho, radius), &g)
+                sweep_with(group, |&(rho, radius)| on_circle_system(view, angles, rho, radius), &g)
             }
             (PlannerStart::Current, None) => unreachable!("the template is built for `current`"),
         };
@@ -98,21 +98,20 @@ pub(super) fn evaluate(cfg: &PlannerConfig, input: &PlannerInput<'_>) -> Result<
 /// The planner's nominal closed loop: vehicles from `states`, controller and truth dynamics
 /// on the estimate, formation `(rho, radius)`; as a gramian system about the estimate.
 fn nominal_system(
-    input: &PlannerInput<'_>,
+    view: &AgentView<'_>,
     states: Vec<VehicleState>,
     rho: f64,
     radius: f64,
 ) -> Result<ClosedLoopSystem<AnyFlow>> {
     let n = states.len();
     let control =
-        FormationControl::new(&input.control.formation(rho, radius), n).map_err(|e| e.in_field("control"))?;
+        FormationControl::new(&view.control.formation(rho, radius), n).map_err(|e| e.in_field("control"))?;
     // `ClosedLoop::new` requires a moderate truth; the gramian system replaces it by the
     // estimate at once (`from_loop` checks only the model's domain), so an estimate at the
     // edge of the prior (v̂_max = 1) can be planned on. The stand-in is never simulated.
-    let stand_in = moderate_stand_in(&input.model, input.estimate)?;
-    let sim =
-        ClosedLoop::new(input.model, stand_in, input.estimate.to_vec(), control, input.dynamics, states)?;
-    ClosedLoopSystem::from_loop(&sim, input.estimate, input.gramian.control)
+    let stand_in = moderate_stand_in(&view.model, view.estimate)?;
+    let sim = ClosedLoop::new(view.model, stand_in, view.estimate.to_vec(), control, view.dynamics, states)?;
+    ClosedLoopSystem::from_loop(&sim, view.estimate, view.gramian.control)
 }
 
 /// The estimate when it is a moderate flow; otherwise the estimate with its amplitude
@@ -135,14 +134,14 @@ fn moderate_stand_in(model: &AnyFlow, estimate: &[f64]) -> Result<Vec<f64>> {
 /// The Fig. 3 / Fig. 5 system of one candidate: vehicles on the circle of centre `(0, ρ)`
 /// at `angles`, heading tangent in the estimated flow ([`state_on_circle`]).
 fn on_circle_system(
-    input: &PlannerInput<'_>,
+    view: &AgentView<'_>,
     angles: &[f64],
     rho: f64,
     radius: f64,
 ) -> Result<ClosedLoopSystem<AnyFlow>> {
-    let omega0 = input.control.direction.sign() / radius;
+    let omega0 = view.control.direction.sign() / radius;
     let centre = Vec2::new(0.0, rho);
     let states: Vec<VehicleState> =
-        angles.iter().map(|&a| state_on_circle(&input.model, input.estimate, centre, omega0, a)).collect();
-    nominal_system(input, states, rho, radius)
+        angles.iter().map(|&a| state_on_circle(&view.model, view.estimate, centre, omega0, a)).collect();
+    nominal_system(view, states, rho, radius)
 }
