@@ -12,7 +12,7 @@
 
 use env_core::config::{ClosedLoopConfig, StartConfig};
 use env_core::flow::FlowConfig;
-use env_core::formation::{Controller, FormationConfig};
+use env_core::formation::{ControlConfig, Controller, FormationConfig};
 use env_core::{Rng, closed_loop::ClosedLoop, flow::AnyFlow};
 use rand::SeedableRng;
 use serde_json::json;
@@ -61,10 +61,7 @@ pub fn fig2_config(controller: Controller) -> ClosedLoopConfig {
         formation: FormationConfig {
             rho: 30.0,
             radius: 10.0,
-            gain: 0.1,
-            controller,
-            informed,
-            ..Default::default()
+            control: ControlConfig { gain: 0.1, controller, informed, ..Default::default() },
         },
         start: StartConfig::Uniform { x: [-50.0, 50.0], y: [-50.0, 50.0] },
         ..Default::default()

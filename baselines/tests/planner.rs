@@ -262,7 +262,7 @@ fn bad_settings_are_named_errors() {
     // Informed flags for 5 vehicles but one state.
     let five = ControlConfig { informed: Some(vec![true; 5]), ..ControlConfig::default() };
     let e = ObservabilityPlanner::paper().plan(&AgentView { control: &five, ..input }).unwrap_err();
-    assert!(e.field().is_some_and(|f| f.starts_with("control")), "{e}");
+    assert_eq!(e.field(), Some("control.informed"), "{e}");
 }
 
 /// The planner as a policy in the environment: its action flies its plan's formation.

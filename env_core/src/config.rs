@@ -33,7 +33,7 @@ pub trait Validate {
     fn validate(&self) -> Result<()>;
 }
 
-/// A parse error whose message starts with the path of the offending key (`formation.controller:
+/// A parse error whose message starts with the path of the offending key (`formation.control.controller:
 /// unknown variant ...`): serde's own messages name unknown keys but not where a bad value
 /// sits, so every document goes through `serde_path_to_error`.
 fn parse_error<E: std::fmt::Display>(format: &'static str, err: serde_path_to_error::Error<E>) -> Error {

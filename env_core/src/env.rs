@@ -55,9 +55,8 @@ use crate::config::{StartConfig, Validate};
 use crate::error::{Error, Result};
 use crate::filter::{FilterConfig, GridFilter};
 use crate::flow::{AnyFlow, FlowConfig, FlowModel, Vec2};
-use crate::formation::{
-    Controller, FormationConfig, FormationControl, TurnDirection, check_interval, check_range,
-};
+pub use crate::formation::ControlConfig;
+use crate::formation::{FormationControl, check_interval, check_range};
 use crate::gramian::{ClosedLoopSystem, GramianConfig, empirical_gramian};
 use crate::vehicle::{VehicleState, inertial_velocity};
 use rand::{Rng, RngExt, SeedableRng};
@@ -158,45 +157,6 @@ pub struct ActionBounds {
 impl Default for ActionBounds {
     fn default() -> Self {
         Self { rho: [0.0, 80.0], radius: [5.0, 40.0] }
-    }
-}
-
-/// The formation controller's settings other than `χ` (which each action sets).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ControlConfig {
-    /// Gain `K` of eq. (33) (default 0.1, the paper's).
-    pub gain: f64,
-    /// Turning direction, `1` (counter-clockwise, default) or `-1`.
-    pub direction: TurnDirection,
-    /// Control law (default `theorem2`, Section IV).
-    pub controller: Controller,
-    /// Informed flags `a_k0` (default `None`: every vehicle informed, DESIGN.md).
-    pub informed: Option<Vec<bool>>,
-}
-
-impl Default for ControlConfig {
-    fn default() -> Self {
-        Self {
-            gain: 0.1,
-            direction: TurnDirection::CounterClockwise,
-            controller: Controller::Theorem2,
-            informed: None,
-        }
-    }
-}
-
-impl ControlConfig {
-    /// The formation config of the formation `(rho, radius)` under these settings.
-    pub fn formation(&self, rho: f64, radius: f64) -> FormationConfig {
-        FormationConfig {
-            rho,
-            radius,
-            gain: self.gain,
-            direction: self.direction,
-            controller: self.controller,
-            informed: self.informed.clone(),
-        }
     }
 }
 
@@ -380,7 +340,7 @@ impl Validate for EnvConfig {
                 "finite [lo, hi], 0 < lo <= hi",
             ));
         }
-        self.control.formation(b[0], r[0]).validate(self.n_vehicles).map_err(|e| e.in_field("control"))?;
+        self.control.validate(self.n_vehicles).map_err(|e| e.in_field("control"))?;
         self.gramian.validate().map_err(|e| e.in_field("gramian"))?;
         check_range("xi_log10_cap", self.xi_log10_cap, 0.0, true, "(0, +inf)")?;
         check_range("position_scale", self.position_scale, 0.0, true, "(0, +inf)")?;

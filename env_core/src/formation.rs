@@ -63,33 +63,28 @@ pub enum Controller {
     Theorem2,
 }
 
-/// Configuration of the formation controller.
+/// The formation controller's settings other than the formation `χ = (ρ, R)`: gain,
+/// turning direction, control law and informed flags. The environment holds one (each
+/// action sets `χ`); a [`FormationConfig`] is one of these plus `χ`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct FormationConfig {
-    /// Distance `ρ` of the formation centre from the origin (length; default 30, the paper's
-    /// Fig. 2). Must be finite and ≥ 0.
-    pub rho: f64,
-    /// Circle radius `R = |ω₀|⁻¹` (length; default 10, the paper's value throughout).
-    /// Must be finite and > 0.
-    pub radius: f64,
+pub struct ControlConfig {
     /// Control gain `K` of eqs. (28) and (33) (1 / length²·time-ish; default 0.1, the
     /// paper's value). Must be finite and > 0.
     pub gain: f64,
     /// Turning direction, `1` (counter-clockwise, default) or `-1`.
     pub direction: TurnDirection,
-    /// Control law (default `theorem2`).
+    /// Control law (default `theorem2`, Section IV).
     pub controller: Controller,
     /// Informed flags `a_k0` of eq. (32): which vehicles know `ρ` (Theorem 2 only). `None`
-    /// (default) informs every vehicle; otherwise one flag per vehicle, at least one set.
+    /// (default) informs every vehicle (DESIGN.md); otherwise one flag per vehicle, at
+    /// least one set.
     pub informed: Option<Vec<bool>>,
 }
 
-impl Default for FormationConfig {
+impl Default for ControlConfig {
     fn default() -> Self {
         Self {
-            rho: 30.0,
-            radius: 10.0,
             gain: 0.1,
             direction: TurnDirection::CounterClockwise,
             controller: Controller::Theorem2,
@@ -98,11 +93,9 @@ impl Default for FormationConfig {
     }
 }
 
-impl FormationConfig {
+impl ControlConfig {
     /// Checks every field for a fleet of `n` vehicles.
     pub fn validate(&self, n: usize) -> Result<()> {
-        check_range("rho", self.rho, 0.0, false, "[0, +inf)")?;
-        check_range("radius", self.radius, 0.0, true, "(0, +inf)")?;
         check_range("gain", self.gain, 0.0, true, "(0, +inf)")?;
         if let Some(flags) = &self.informed {
             if flags.len() != n {
@@ -121,6 +114,42 @@ impl FormationConfig {
             }
         }
         Ok(())
+    }
+
+    /// The formation config of the formation `(rho, radius)` under these settings.
+    pub fn formation(&self, rho: f64, radius: f64) -> FormationConfig {
+        FormationConfig { rho, radius, control: self.clone() }
+    }
+}
+
+/// Configuration of the formation controller: the formation `χ = (ρ, R)` and the other
+/// settings ([`ControlConfig`], nested under `control`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FormationConfig {
+    /// Distance `ρ` of the formation centre from the origin (length; default 30, the paper's
+    /// Fig. 2). Must be finite and ≥ 0.
+    pub rho: f64,
+    /// Circle radius `R = |ω₀|⁻¹` (length; default 10, the paper's value throughout).
+    /// Must be finite and > 0.
+    pub radius: f64,
+    /// Gain, turning direction, law and informed flags (default [`ControlConfig::default`]:
+    /// Theorem 2, `K = 0.1`, counter-clockwise, every vehicle informed).
+    pub control: ControlConfig,
+}
+
+impl Default for FormationConfig {
+    fn default() -> Self {
+        Self { rho: 30.0, radius: 10.0, control: ControlConfig::default() }
+    }
+}
+
+impl FormationConfig {
+    /// Checks every field for a fleet of `n` vehicles.
+    pub fn validate(&self, n: usize) -> Result<()> {
+        check_range("rho", self.rho, 0.0, false, "[0, +inf)")?;
+        check_range("radius", self.radius, 0.0, true, "(0, +inf)")?;
+        self.control.validate(n).map_err(|e| e.in_field("control"))
     }
 }
 
@@ -159,15 +188,16 @@ impl FormationControl {
     /// Validates `config` for `n` vehicles and builds the controller.
     pub fn new(config: &FormationConfig, n: usize) -> Result<Self> {
         config.validate(n).map_err(|e| e.in_field("formation"))?;
-        let informed = match &config.informed {
+        let control = &config.control;
+        let informed = match &control.informed {
             Some(flags) => flags.iter().map(|&a| if a { 1.0 } else { 0.0 }).collect(),
             None => vec![1.0; n],
         };
         Ok(Self {
             rho: config.rho,
-            omega0: config.direction.sign() / config.radius,
-            gain: config.gain,
-            controller: config.controller,
+            omega0: control.direction.sign() / config.radius,
+            gain: control.gain,
+            controller: control.controller,
             informed,
         })
     }

@@ -22,6 +22,8 @@ integrator = "rk4"
 [formation]
 rho = 30.0
 radius = 10.0
+
+[formation.control]
 gain = 0.1
 direction = 1
 controller = "theorem2"
@@ -39,7 +41,10 @@ fn toml_and_json_give_the_same_config() {
     let json = serde_json::to_string(&from_toml).unwrap();
     let from_json: ClosedLoopConfig = from_json_str(&json).unwrap();
     assert_eq!(from_toml, from_json);
-    assert_eq!(from_toml.formation.informed.as_deref(), Some(&[true, true, true, false, false, false][..]));
+    assert_eq!(
+        from_toml.formation.control.informed.as_deref(),
+        Some(&[true, true, true, false, false, false][..])
+    );
     // Defaults fill what is left out.
     let minimal: ClosedLoopConfig = from_toml_str("n_vehicles = 3").unwrap();
     assert_eq!(minimal.dynamics.dt, 0.1);
@@ -79,9 +84,12 @@ const INVALID: &[(&str, &str)] = &[
     ("formation = { rho = -1.0 }", "formation.rho"),
     ("formation = { rho = nan }", "formation.rho"),
     ("formation = { radius = 0.0 }", "formation.radius"),
-    ("formation = { gain = inf }", "formation.gain"),
-    ("n_vehicles = 2\nformation = { informed = [true, false, true] }", "formation.informed"),
-    ("n_vehicles = 2\nformation = { informed = [false, false] }", "formation.informed"),
+    ("formation = { control = { gain = inf } }", "formation.control.gain"),
+    (
+        "n_vehicles = 2\nformation = { control = { informed = [true, false, true] } }",
+        "formation.control.informed",
+    ),
+    ("n_vehicles = 2\nformation = { control = { informed = [false, false] } }", "formation.control.informed"),
     (r#"start = { kind = "cluster", centre = [0.0, 60.0], spread = -1.0 }"#, "start.spread"),
     (r#"start = { kind = "uniform", x = [10.0, -10.0], y = [0.0, 1.0] }"#, "start.x"),
     (r#"estimate = { model = "rankine", r_max = 30.0, v_max = nan, mu = 0.6 }"#, "estimate.v_max"),
@@ -112,6 +120,9 @@ fn unknown_keys_are_rejected_by_name() {
         ("n_vehicle = 3", "n_vehicle"),
         ("dynamics = { dt = 0.1, step = 2 }", "step"),
         ("formation = { rho = 30.0, omega = 0.1 }", "omega"),
+        // The controller settings sit under `formation.control`, not flat.
+        ("formation = { rho = 30.0, gain = 0.1 }", "gain"),
+        ("formation = { control = { gain = 0.1, rho = 30.0 } }", "rho"),
         (r#"flow = { model = "rankine", r_max = 30.0, v_max = 0.5, mu = 0.6, x0 = 1.0 }"#, "x0"),
         (r#"start = { kind = "cluster", centre = [0.0, 0.0], spread = 1.0, n = 3 }"#, "n"),
     ] {
@@ -128,8 +139,8 @@ fn unknown_keys_are_rejected_by_name() {
 #[test]
 fn bad_enum_values_are_rejected() {
     for (doc, path) in [
-        ("formation = { direction = 0 }", "formation.direction"),
-        (r#"formation = { controller = "theorem3" }"#, "formation.controller"),
+        ("formation = { control = { direction = 0 } }", "formation.control.direction"),
+        (r#"formation = { control = { controller = "theorem3" } }"#, "formation.control.controller"),
         (r#"dynamics = { integrator = "rk45" }"#, "dynamics.integrator"),
         (r#"flow = { model = "lamb_oseen", r_max = 30.0, v_max = 0.5, mu = 0.6 }"#, "flow.model"),
         ("n_vehicles = -2", "n_vehicles"),

@@ -7,7 +7,7 @@ use env_core::Rng;
 use env_core::closed_loop::ClosedLoop;
 use env_core::config::{ClosedLoopConfig, StartConfig};
 use env_core::flow::{AnyFlow, FlowConfig};
-use env_core::formation::{Controller, FormationConfig};
+use env_core::formation::{ControlConfig, Controller, FormationConfig};
 use rand::SeedableRng;
 
 const SEEDS: [u64; 6] = [1, 2, 3, 4, 5, 6];
@@ -25,10 +25,7 @@ fn fig2(controller: Controller, seed: u64) -> ClosedLoop<AnyFlow> {
         formation: FormationConfig {
             rho: 30.0,
             radius: 10.0,
-            gain: 0.1,
-            controller,
-            informed,
-            ..Default::default()
+            control: ControlConfig { gain: 0.1, controller, informed, ..Default::default() },
         },
         start: StartConfig::Uniform { x: [-50.0, 50.0], y: [-50.0, 50.0] },
         ..Default::default()

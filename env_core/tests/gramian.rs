@@ -6,7 +6,7 @@ use env_core::Rng;
 use env_core::closed_loop::{ClosedLoop, DynamicsConfig};
 use env_core::config::{Validate, from_json_str, from_toml_str};
 use env_core::flow::{AnyFlow, FlowConfig, RankineVortex};
-use env_core::formation::{Controller, FormationConfig, FormationControl, TurnDirection};
+use env_core::formation::{ControlConfig, Controller, FormationConfig, FormationControl, TurnDirection};
 use env_core::gramian::{
     Centring, ClosedLoopSystem, ControlFlow, GramianConfig, GramianMetrics, PerturbedSystem, Sides,
     SystemRun, argmin_xi, empirical_gramian, sweep_formations, sweep_with,
@@ -431,10 +431,12 @@ fn fig3_system(rho: f64) -> ClosedLoopSystem<AnyFlow> {
     let formation = FormationConfig {
         rho,
         radius: 10.0,
-        gain: 0.1,
-        direction: TurnDirection::CounterClockwise,
-        controller: Controller::Theorem2,
-        informed: None,
+        control: ControlConfig {
+            gain: 0.1,
+            direction: TurnDirection::CounterClockwise,
+            controller: Controller::Theorem2,
+            informed: None,
+        },
     };
     ClosedLoopSystem::on_circle(
         AnyFlow::Rankine(RankineVortex),

@@ -104,8 +104,10 @@ fn nominal_system(
     radius: f64,
 ) -> Result<ClosedLoopSystem<AnyFlow>> {
     let n = states.len();
-    let control =
-        FormationControl::new(&view.control.formation(rho, radius), n).map_err(|e| e.in_field("control"))?;
+    // The controller settings first, so their errors name the view's field (`control.informed`);
+    // `ρ` and `R` are checked by the settings and the action bounds.
+    view.control.validate(n).map_err(|e| e.in_field("control"))?;
+    let control = FormationControl::new(&view.control.formation(rho, radius), n)?;
     // `ClosedLoop::new` requires a moderate truth; the gramian system replaces it by the
     // estimate at once (`from_loop` checks only the model's domain), so an estimate at the
     // edge of the prior (v̂_max = 1) can be planned on. The stand-in is never simulated.
