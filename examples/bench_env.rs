@@ -19,6 +19,7 @@
 //! * `us_per_step` and `steps_per_s` are the median over `--repeats` (default 1); a batch
 //!   counts env steps, so `steps_per_s` is its throughput.
 
+use clap::Parser;
 use env_core::batch::{AutoReset, Batch};
 use env_core::config::with_overrides;
 use env_core::env::{Env, EnvConfig};
@@ -27,72 +28,62 @@ use std::hint::black_box;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-/// ρ = 30, R = 10 under the default action bounds (the criterion bench's action).
-const ACTION: [f64; 2] = [-0.25, -5.0 / 7.0];
-
-const USAGE: &str = "usage: bench_env [--scenario paper|random] [--overrides JSON] [--steps N] \
-                     [--warmup W] [--repeats R] [--batch K] [--threads T] [--seed S] [--action A0,A1]";
-
+/// Steps per second of the Rust environment (module docs).
+#[derive(Parser, Debug)]
+#[command(about = "Steps per second of one Env or a Batch of K envs; prints one JSON line")]
 struct Args {
+    /// Scenario: `paper` or `random`.
+    #[arg(long, default_value = "paper")]
     scenario: String,
+    /// Config overrides as a JSON object, e.g. `{"t_opt": 0.1}`.
+    #[arg(long, default_value = "{}", value_parser = parse_json)]
     overrides: Value,
+    /// Env steps timed per repeat (≥ 1; a batch rounds up to whole calls of K steps).
+    #[arg(long, default_value_t = 16, value_parser = at_least_one)]
     steps: usize,
+    /// Untimed steps before the first repeat (per env).
+    #[arg(long, default_value_t = 2)]
     warmup: usize,
+    /// Timed repeats (≥ 1); the median is reported.
+    #[arg(long, default_value_t = 1, value_parser = at_least_one)]
     repeats: usize,
     /// 0: a lone `Env`; K ≥ 1: a `Batch` of K envs.
+    #[arg(long, default_value_t = 0)]
     batch: usize,
+    /// Threads of the batch's pool (0: one per core).
+    #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Seed (a batch seeds env `i` with `seed + i`).
+    #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// The action held at every step, `A0,A1` in [−1, 1]² (default `-0.25,-5/7`: ρ = 30,
+    /// R = 10 under the default action bounds, the criterion bench's action).
+    #[arg(long, default_value = "-0.25,-0.7142857142857143", value_parser = parse_action, allow_hyphen_values = true)]
     action: [f64; 2],
 }
 
-fn parse_args() -> Result<Args, String> {
-    let mut args = Args {
-        scenario: "paper".into(),
-        overrides: json!({}),
-        steps: 16,
-        warmup: 2,
-        repeats: 1,
-        batch: 0,
-        threads: 0,
-        seed: 0,
-        action: ACTION,
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        let mut value = || it.next().ok_or(format!("{flag} needs a value"));
-        let count = |v: String, name: &str| v.parse::<usize>().map_err(|e| format!("{name}: {e}"));
-        match flag.as_str() {
-            "--scenario" => args.scenario = value()?,
-            "--overrides" => {
-                args.overrides = serde_json::from_str(&value()?).map_err(|e| format!("--overrides: {e}"))?;
-            }
-            "--steps" => args.steps = count(value()?, "--steps")?,
-            "--warmup" => args.warmup = count(value()?, "--warmup")?,
-            "--repeats" => args.repeats = count(value()?, "--repeats")?,
-            "--batch" => args.batch = count(value()?, "--batch")?,
-            "--threads" => args.threads = count(value()?, "--threads")?,
-            "--seed" => args.seed = value()?.parse().map_err(|e| format!("--seed: {e}"))?,
-            "--action" => {
-                let v = value()?;
-                let parts: Vec<f64> = v
-                    .split(',')
-                    .map(|p| p.trim().parse::<f64>())
-                    .collect::<Result<_, _>>()
-                    .map_err(|e| format!("--action: {e}"))?;
-                match parts[..] {
-                    [a, b] => args.action = [a, b],
-                    _ => return Err(format!("--action: two comma-separated values, got {v:?}")),
-                }
-            }
-            "-h" | "--help" => return Err(USAGE.into()),
-            other => return Err(format!("unknown argument {other}\n{USAGE}")),
-        }
+fn parse_json(text: &str) -> Result<Value, String> {
+    serde_json::from_str(text).map_err(|e| e.to_string())
+}
+
+fn at_least_one(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(0) => Err("at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(e.to_string()),
     }
-    if args.steps == 0 || args.repeats == 0 {
-        return Err("--steps and --repeats must be at least 1".into());
+}
+
+fn parse_action(text: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.to_string())?;
+    match parts[..] {
+        [a, b] => Ok([a, b]),
+        _ => Err(format!("two comma-separated values, got {text:?}")),
     }
-    Ok(args)
 }
 
 fn median(xs: &[f64]) -> f64 {
@@ -233,13 +224,7 @@ fn run(args: &Args) -> Result<Value, String> {
 }
 
 fn main() -> ExitCode {
-    let args = match parse_args() {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::from(2);
-        }
-    };
+    let args = Args::parse();
     match run(&args) {
         Ok(v) => {
             println!("{v}");

@@ -43,6 +43,7 @@
 //! Prints a one-line summary to stderr and writes the JSON to `--out` (default
 //! `target/bench_numpy/rust.json`).
 
+use clap::Parser;
 use env_core::closed_loop::{ClosedLoop, DynamicsConfig};
 use env_core::env::{ControlConfig, Env, EnvConfig, formation_to_action, standard_normal};
 use env_core::filter::{FilterPath, GridFilter};
@@ -56,55 +57,46 @@ use std::hint::black_box;
 use std::process::ExitCode;
 use std::time::Instant;
 
-const USAGE: &str = "usage: bench_segment [--seed S] [--rho RHO] [--radius R] [--repeats K] \
-                     [--generic-steps G] [--planner-seed P] [--planner-repeats J] [--no-record] [--out PATH]";
-
+/// The Rust side of the NumPy comparison (module docs).
+#[derive(Parser, Debug)]
+#[command(
+    about = "One 50 s decision segment and one planner sweep, recorded and timed (NumPy comparison)",
+    allow_negative_numbers = true
+)]
 struct Args {
+    /// Seed of the paper scenario's reset for the segment.
+    #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Formation distance ρ flown by the segment (length).
+    #[arg(long, default_value_t = 30.0)]
     rho: f64,
+    /// Formation radius R flown by the segment (length).
+    #[arg(long, default_value_t = 10.0)]
     radius: f64,
+    /// Timed repeats of each segment variant (0 counts as 1; after 2 untimed warm-ups).
+    #[arg(long, default_value_t = 20)]
     repeats: usize,
+    /// dt steps of the timed brute-force `generic` filter segment.
+    #[arg(long, default_value_t = 20)]
     generic_steps: usize,
+    /// Seed of the paper scenario's start for the planner sweep (the criterion bench's).
+    #[arg(long, default_value_t = 2012)]
     planner_seed: u64,
+    /// Timed repeats of the planner sweep per pool size (after one warm-up each).
+    #[arg(long, default_value_t = 5)]
     planner_repeats: usize,
+    /// Do not record noise, trajectory, MAP indices and posterior in the output.
+    #[arg(long = "no-record", action = clap::ArgAction::SetFalse)]
     record: bool,
+    /// Output JSON file (parent directories are created).
+    #[arg(long, default_value = "target/bench_numpy/rust.json")]
     out: String,
 }
 
-fn parse_args() -> Result<Args, String> {
-    let mut a = Args {
-        seed: 0,
-        rho: 30.0,
-        radius: 10.0,
-        repeats: 20,
-        generic_steps: 20,
-        planner_seed: 2012,
-        planner_repeats: 5,
-        record: true,
-        out: "target/bench_numpy/rust.json".into(),
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        let mut value = || it.next().ok_or(format!("{flag} needs a value"));
-        let int = |v: String| v.parse::<usize>().map_err(|e| format!("{flag}: {e}"));
-        let float = |v: String| v.parse::<f64>().map_err(|e| format!("{flag}: {e}"));
-        match flag.as_str() {
-            "--seed" => a.seed = value()?.parse().map_err(|e| format!("--seed: {e}"))?,
-            "--rho" => a.rho = float(value()?)?,
-            "--radius" => a.radius = float(value()?)?,
-            "--repeats" => a.repeats = int(value()?)?.max(1),
-            "--generic-steps" => a.generic_steps = int(value()?)?,
-            "--planner-seed" => {
-                a.planner_seed = value()?.parse().map_err(|e| format!("--planner-seed: {e}"))?
-            }
-            "--planner-repeats" => a.planner_repeats = int(value()?)?,
-            "--no-record" => a.record = false,
-            "--out" => a.out = value()?,
-            "-h" | "--help" => return Err(USAGE.into()),
-            other => return Err(format!("unknown argument {other}\n{USAGE}")),
-        }
-    }
-    Ok(a)
+fn parse_args() -> Args {
+    let mut a = Args::parse();
+    a.repeats = a.repeats.max(1);
+    a
 }
 
 fn median(xs: &[f64]) -> f64 {
@@ -448,13 +440,7 @@ fn planner_sweep(args: &Args) -> Result<Value, String> {
 }
 
 fn main() -> ExitCode {
-    let args = match parse_args() {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::from(2);
-        }
-    };
+    let args = parse_args();
     match run(&args) {
         Ok(doc) => {
             if let Some(dir) = std::path::Path::new(&args.out).parent() {

@@ -10,6 +10,9 @@
 //! cargo run --release -p env_core --example fig2 -- [--seed S] [--duration T] [--out PATH]
 //! ```
 
+mod common;
+
+use clap::Parser;
 use env_core::config::{ClosedLoopConfig, StartConfig};
 use env_core::flow::FlowConfig;
 use env_core::formation::{ControlConfig, Controller, FormationConfig};
@@ -21,31 +24,30 @@ use std::process::ExitCode;
 /// Convergence tolerance on the centres (length), as in the tests.
 const TOL: f64 = 0.1;
 
+/// Fig. 2: both controllers from the same random starts.
+#[derive(Parser, Debug)]
+#[command(
+    about = "Fig. 2: formation control (Theorems 1 and 2) in the Rankine vortex",
+    allow_negative_numbers = true
+)]
 struct Args {
+    /// Seed of the random starts in [−50, 50]².
+    #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Simulated time (s, > 0).
+    #[arg(long, default_value_t = 800.0, value_parser = positive_seconds)]
     duration: f64,
+    /// Output JSON file (parent directories are created).
+    #[arg(long, default_value = "out/fig2.json")]
     out: String,
 }
 
-fn parse_args() -> Result<Args, String> {
-    let mut args = Args { seed: 1, duration: 800.0, out: "out/fig2.json".into() };
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        let mut value = || it.next().ok_or(format!("{flag} needs a value"));
-        match flag.as_str() {
-            "--seed" => args.seed = value()?.parse().map_err(|e| format!("--seed: {e}"))?,
-            "--duration" => args.duration = value()?.parse().map_err(|e| format!("--duration: {e}"))?,
-            "--out" => args.out = value()?,
-            "-h" | "--help" => {
-                return Err("usage: fig2 [--seed S] [--duration T (s, default 800)] [--out PATH]".into());
-            }
-            other => return Err(format!("unknown argument {other}")),
-        }
+fn positive_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(t) if t.is_finite() && t > 0.0 => Ok(t),
+        Ok(t) => Err(format!("a positive number of seconds, got {t}")),
+        Err(e) => Err(e.to_string()),
     }
-    if !(args.duration.is_finite() && args.duration > 0.0) {
-        return Err(format!("--duration must be a positive number of seconds, got {}", args.duration));
-    }
-    Ok(args)
 }
 
 /// The Fig. 2 configuration for one controller.
@@ -150,13 +152,7 @@ fn run(controller: Controller, args: &Args) -> Result<serde_json::Value, String>
 }
 
 fn main() -> ExitCode {
-    let args = match parse_args() {
-        Ok(a) => a,
-        Err(msg) => {
-            eprintln!("{msg}");
-            return ExitCode::from(2);
-        }
-    };
+    let args = Args::parse();
     let mut out = serde_json::Map::new();
     for (key, controller) in [("theorem1", Controller::Theorem1), ("theorem2", Controller::Theorem2)] {
         match run(controller, &args) {
@@ -164,23 +160,21 @@ fn main() -> ExitCode {
                 out.insert(key.into(), v);
             }
             Err(msg) => {
-                eprintln!("{msg}");
+                eprintln!("fig2: {msg}");
                 return ExitCode::FAILURE;
             }
         }
     }
     out.insert("seed".into(), json!(args.seed));
     out.insert("tolerance".into(), json!(TOL));
-    if let Some(dir) = std::path::Path::new(&args.out).parent() {
-        let _ = std::fs::create_dir_all(dir);
-    }
-    match std::fs::write(&args.out, serde_json::to_string(&serde_json::Value::Object(out)).unwrap()) {
+    let doc = serde_json::Value::Object(out).to_string();
+    match common::write_output(&args.out, &doc) {
         Ok(()) => {
             println!("wrote {}", args.out);
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("cannot write {}: {e}", args.out);
+            eprintln!("fig2: cannot write {e}");
             ExitCode::FAILURE
         }
     }

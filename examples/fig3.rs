@@ -21,7 +21,10 @@
 //! cargo run --release -p baselines --example fig3 -- [--centring central|nominal] [--out PATH]
 //! ```
 
+mod common;
+
 use baselines::{Horizon, ObservabilityPlanner, PlannerConfig, PlannerStart};
+use clap::Parser;
 use env_core::closed_loop::DynamicsConfig;
 use env_core::env::{ActionBounds, AgentView, ControlConfig};
 use env_core::flow::{AnyFlow, RankineVortex};
@@ -35,30 +38,25 @@ const RADIUS: f64 = 10.0;
 const ANGLE: f64 = -FRAC_PI_2;
 const RHO_MAX: f64 = 80.0;
 
+/// Fig. 3(a): ξ versus ρ through the planner, for ε = 20 % and 1 %.
+#[derive(Parser, Debug)]
+#[command(about = "Fig. 3(a): unobservability index versus formation distance, through the planner")]
 struct Args {
+    /// Differences of the empirical gramian (21): `central` (±ε_i, default) or `nominal`
+    /// (+ε_i against the nominal run).
+    #[arg(long, default_value = "central", value_parser = parse_centring)]
     centring: Centring,
+    /// Output JSON file (parent directories are created).
+    #[arg(long, default_value = "out/fig3.json")]
     out: String,
 }
 
-fn parse_args() -> Result<Args, String> {
-    let mut args = Args { centring: Centring::Central, out: "out/fig3.json".into() };
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        let mut value = || it.next().ok_or(format!("{flag} needs a value"));
-        match flag.as_str() {
-            "--centring" => {
-                args.centring = match value()?.as_str() {
-                    "central" => Centring::Central,
-                    "nominal" => Centring::Nominal,
-                    other => return Err(format!("--centring: `{other}`, allowed central or nominal")),
-                }
-            }
-            "--out" => args.out = value()?,
-            "-h" | "--help" => return Err("usage: fig3 [--centring central|nominal] [--out PATH]".into()),
-            other => return Err(format!("unknown argument {other}")),
-        }
+fn parse_centring(text: &str) -> Result<Centring, String> {
+    match text {
+        "central" => Ok(Centring::Central),
+        "nominal" => Ok(Centring::Nominal),
+        other => Err(format!("`{other}`, allowed central or nominal")),
     }
-    Ok(args)
 }
 
 fn curve(eps: f64, centring: Centring) -> Result<serde_json::Value, String> {
@@ -123,13 +121,7 @@ fn curve(eps: f64, centring: Centring) -> Result<serde_json::Value, String> {
 }
 
 fn main() -> ExitCode {
-    let args = match parse_args() {
-        Ok(a) => a,
-        Err(msg) => {
-            eprintln!("{msg}");
-            return ExitCode::from(2);
-        }
-    };
+    let args = Args::parse();
     let mut out = serde_json::Map::new();
     for (key, eps) in [("eps_0.2", 0.2), ("eps_0.01", 0.01)] {
         match curve(eps, args.centring) {
@@ -137,7 +129,7 @@ fn main() -> ExitCode {
                 out.insert(key.into(), v);
             }
             Err(msg) => {
-                eprintln!("{msg}");
+                eprintln!("fig3: {msg}");
                 return ExitCode::FAILURE;
             }
         }
@@ -168,16 +160,13 @@ fn main() -> ExitCode {
             "eps_floor": GramianConfig::default().eps_floor,
         }),
     );
-    if let Some(dir) = std::path::Path::new(&args.out).parent() {
-        let _ = std::fs::create_dir_all(dir);
-    }
-    match std::fs::write(&args.out, serde_json::Value::Object(out).to_string()) {
+    match common::write_output(&args.out, &serde_json::Value::Object(out).to_string()) {
         Ok(()) => {
             println!("wrote {}", args.out);
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("cannot write {}: {e}", args.out);
+            eprintln!("fig3: cannot write {e}");
             ExitCode::FAILURE
         }
     }

@@ -31,7 +31,10 @@
 //! cargo run --release -p baselines --example fig5 -- [--out out/fig5.json]
 //! ```
 
+mod common;
+
 use baselines::{Horizon, ObservabilityPlanner, PlannerConfig, PlannerStart};
+use clap::Parser;
 use env_core::closed_loop::DynamicsConfig;
 use env_core::env::{ActionBounds, AgentView, ControlConfig};
 use env_core::flow::{AnyFlow, RankineVortex};
@@ -182,27 +185,23 @@ fn run(out: &str) -> Result<(), String> {
             },
         },
     });
-    if let Some(dir) = std::path::Path::new(out).parent() {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    }
-    std::fs::write(out, doc.to_string()).map_err(|e| format!("{out}: {e}"))?;
+    common::write_output(out, &doc.to_string())?;
     println!("wrote {out}");
     Ok(())
 }
 
+/// Fig. 5: ξ over the normalised formation space through the planner.
+#[derive(Parser, Debug)]
+#[command(about = "Fig. 5: unobservability index over the formation space (rho, R) / r_max")]
+struct Args {
+    /// Output JSON file (parent directories are created).
+    #[arg(long, default_value = "out/fig5.json")]
+    out: String,
+}
+
 fn main() -> ExitCode {
-    let mut out = "out/fig5.json".to_string();
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        match (flag.as_str(), it.next()) {
-            ("--out", Some(v)) => out = v,
-            _ => {
-                eprintln!("usage: fig5 [--out PATH]");
-                return ExitCode::from(2);
-            }
-        }
-    }
-    match run(&out) {
+    let args = Args::parse();
+    match run(&args.out) {
         Ok(()) => ExitCode::SUCCESS,
         Err(msg) => {
             eprintln!("fig5: {msg}");

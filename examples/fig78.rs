@@ -23,7 +23,10 @@
 //! cargo run --release -p baselines --example fig78 -- [--seed S] [--out-dir out]
 //! ```
 
+mod common;
+
 use baselines::{Horizon, ObservabilityPlanner, Plan, PlannerConfig, Policy};
+use clap::Parser;
 use env_core::env::{Env, EnvConfig};
 use env_core::flow::{FlowModel, Vec2};
 use env_core::vehicle::inertial_velocity;
@@ -166,35 +169,31 @@ fn run(seed: u64, out_dir: &str) -> Result<(), String> {
     );
     let converged_from = t_final - 2.0 * std::f64::consts::PI * last.radius();
     let late = snapshot(&env, seed, &last, &traj, converged_from);
-    std::fs::create_dir_all(out_dir).map_err(|e| format!("{out_dir}: {e}"))?;
     for (name, doc) in [("fig7", early.ok_or("no snapshot at 20 s")?), ("fig8", late)] {
         let path = format!("{out_dir}/{name}.json");
-        std::fs::write(&path, doc.to_string()).map_err(|e| format!("{path}: {e}"))?;
+        common::write_output(&path, &doc.to_string())?;
         println!("wrote {path}");
     }
     Ok(())
 }
 
+/// Figs. 7 and 8: the Section IV mission flown by the planner.
+#[derive(Parser, Debug)]
+#[command(
+    about = "Figs. 7 and 8: the paper mission flown by the observability planner, snapshots at 20 s and 400 s"
+)]
+struct Args {
+    /// Episode seed (truth draws, start, initial estimate, noise).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Directory of fig7.json and fig8.json (created).
+    #[arg(long, default_value = "out")]
+    out_dir: String,
+}
+
 fn main() -> ExitCode {
-    let (mut seed, mut out_dir) = (0_u64, "out".to_string());
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        match (flag.as_str(), it.next()) {
-            ("--seed", Some(v)) => match v.parse() {
-                Ok(s) => seed = s,
-                Err(err) => {
-                    eprintln!("--seed {v}: {err}");
-                    return ExitCode::from(2);
-                }
-            },
-            ("--out-dir", Some(v)) => out_dir = v,
-            _ => {
-                eprintln!("usage: fig78 [--seed S] [--out-dir DIR]");
-                return ExitCode::from(2);
-            }
-        }
-    }
-    match run(seed, &out_dir) {
+    let args = Args::parse();
+    match run(args.seed, &args.out_dir) {
         Ok(()) => ExitCode::SUCCESS,
         Err(msg) => {
             eprintln!("fig78: {msg}");
