@@ -27,8 +27,11 @@
 //! ```
 //! (`--policies` is split at `;`, e.g. `--policies 'planner;fixed:30,10'`.)
 
-use baselines::progress::Progress;
+mod common;
+mod progress;
+
 use baselines::{Horizon, Metric, ObservabilityPlanner, PlannerConfig, Policy, parse_policy};
+use clap::Parser;
 use env_core::env::AgentView;
 use env_core::env::{Env, EnvConfig};
 use rand::{RngExt, SeedableRng};
@@ -41,42 +44,37 @@ const DEFAULT_POLICIES: [&str; 5] = ["planner", "fixed:30,10", "fixed:0,10", "fi
 const THRESHOLD: f64 = 0.05;
 const BOOTSTRAP: usize = 10_000;
 
+/// The paired policy study of the paper scenario.
+#[derive(Parser, Debug)]
+#[command(about = "Policy study: every policy over the same seeds of the paper scenario, paired comparisons")]
 struct Args {
-    seeds: Vec<u64>,
+    /// Seeds `A..B` (end excluded; at least two).
+    #[arg(long, default_value = "0..20", value_parser = parse_seeds)]
+    seeds: Seeds,
+    /// Policies separated by `;` (the first is compared with each other one), e.g.
+    /// `planner;fixed:30,10`. Default `planner;fixed:30,10;fixed:0,10;fixed:60,10;random`.
+    #[arg(long, value_delimiter = ';')]
     policies: Vec<String>,
+    /// Interval at which the error is recorded (s; must divide T_opt = 50).
+    #[arg(long, default_value_t = 10.0)]
     resolution: f64,
+    /// Output JSON file; the markdown tables go next to it (`.md`).
+    #[arg(long, default_value = "out/policy_study.json")]
     out: String,
 }
 
-fn parse_args() -> Result<Args, String> {
-    let mut args = Args {
-        seeds: (0..20).collect(),
-        policies: DEFAULT_POLICIES.iter().map(|s| s.to_string()).collect(),
-        resolution: 10.0,
-        out: "out/policy_study.json".into(),
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        let mut value = || it.next().ok_or(format!("{flag} needs a value"));
-        match flag.as_str() {
-            "--seeds" => {
-                let v = value()?;
-                let (a, b) = v.split_once("..").ok_or("--seeds takes A..B")?;
-                let a: u64 = a.parse().map_err(|e| format!("--seeds: {e}"))?;
-                let b: u64 = b.parse().map_err(|e| format!("--seeds: {e}"))?;
-                args.seeds = (a..b).collect();
-            }
-            "--policies" => args.policies = value()?.split(';').map(|s| s.trim().to_string()).collect(),
-            "--out" => args.out = value()?,
-            "--resolution" => args.resolution = value()?.parse().map_err(|e| format!("--resolution: {e}"))?,
-            "-h" | "--help" => return Err("see the doc comment of examples/policy_study.rs".into()),
-            other => return Err(format!("unknown argument {other}")),
-        }
+/// A range of seeds (a newtype so clap takes it as one value).
+#[derive(Clone, Debug)]
+struct Seeds(Vec<u64>);
+
+fn parse_seeds(text: &str) -> Result<Seeds, String> {
+    let (a, b) = text.split_once("..").ok_or("A..B")?;
+    let a: u64 = a.parse().map_err(|e| format!("{a}: {e}"))?;
+    let b: u64 = b.parse().map_err(|e| format!("{b}: {e}"))?;
+    if b < a + 2 {
+        return Err("at least two seeds".into());
     }
-    if args.seeds.len() < 2 {
-        return Err("--seeds: at least two seeds".into());
-    }
-    Ok(args)
+    Ok(Seeds((a..b).collect()))
 }
 
 /// A policy that decides every `every` environment steps and holds its action in between.
@@ -179,7 +177,12 @@ fn fmt_ci(x: &[f64], digits: usize, seed: u64) -> String {
     format!("{:.*} [{:.*}, {:.*}]", digits, mean(x), digits, lo, digits, hi)
 }
 
-fn run(args: &Args) -> Result<(), String> {
+fn run(mut args: Args) -> Result<(), String> {
+    if args.policies.is_empty() {
+        args.policies = DEFAULT_POLICIES.iter().map(|s| s.to_string()).collect();
+    }
+    args.policies = args.policies.iter().map(|s| s.trim().to_string()).collect();
+    let seeds = std::mem::take(&mut args.seeds.0);
     let t_opt = EnvConfig::paper().t_opt;
     let k = (t_opt / args.resolution).round();
     if !(k >= 1.0 && (k * args.resolution - t_opt).abs() < 1e-9) {
@@ -189,8 +192,8 @@ fn run(args: &Args) -> Result<(), String> {
         policy(p, 1)?;
     }
     let jobs: Vec<(usize, u64)> =
-        (0..args.policies.len()).flat_map(|p| args.seeds.iter().map(move |&s| (p, s))).collect();
-    let progress = Progress::new("episodes", jobs.len() as u64);
+        (0..args.policies.len()).flat_map(|p| seeds.iter().map(move |&s| (p, s))).collect();
+    let progress = progress::bar(jobs.len() as u64, "episodes");
     let started = std::time::Instant::now();
     let results: Vec<Result<Episode, String>> = jobs
         .par_iter()
@@ -200,7 +203,7 @@ fn run(args: &Args) -> Result<(), String> {
             r
         })
         .collect();
-    progress.finish();
+    progress.finish_and_clear();
     let elapsed = started.elapsed().as_secs_f64();
     let mut by_policy: Vec<Vec<Episode>> = args.policies.iter().map(|_| Vec::new()).collect();
     for (&(p, _), r) in jobs.iter().zip(results) {
@@ -212,7 +215,7 @@ fn run(args: &Args) -> Result<(), String> {
     let mut finals: Vec<Vec<f64>> = Vec::new();
     let mut times: Vec<Vec<f64>> = Vec::new();
     let mut md = String::new();
-    let n = args.seeds.len();
+    let n = seeds.len();
     let _ = writeln!(
         md,
         "| policy | final error, mean [95 % CI] | time to stay < 5 % (s), mean [95 % CI] | reach 5 % | final error < 5 % |"
@@ -236,7 +239,7 @@ fn run(args: &Args) -> Result<(), String> {
             json!({
                 "final_error": fin,
                 "time_to_5pct": ttt,
-                "seeds": args.seeds,
+                "seeds": seeds,
                 "t": eps[0].times,
                 "error": eps.iter().map(|e| e.errors.clone()).collect::<Vec<_>>(),
             }),
@@ -278,25 +281,21 @@ fn run(args: &Args) -> Result<(), String> {
         jobs.len(),
         args.policies.len(),
         n,
-        args.seeds[0],
-        args.seeds[n - 1] + 1,
+        seeds[0],
+        seeds[n - 1] + 1,
         args.resolution,
         rayon::current_num_threads()
     );
     print!("{md}");
-    if let Some(dir) = std::path::Path::new(&args.out).parent() {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    }
-    std::fs::write(&args.out, serde_json::Value::Object(json_out).to_string())
-        .map_err(|e| format!("{}: {e}", args.out))?;
+    common::write_output(&args.out, &serde_json::Value::Object(json_out).to_string())?;
     let md_path = std::path::Path::new(&args.out).with_extension("md");
-    std::fs::write(&md_path, &md).map_err(|e| format!("{}: {e}", md_path.display()))?;
+    common::write_output(&md_path, &md)?;
     println!("wrote {} and {}", args.out, md_path.display());
     Ok(())
 }
 
 fn main() -> ExitCode {
-    match parse_args().and_then(|a| run(&a)) {
+    match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(msg) => {
             eprintln!("policy_study: {msg}");

@@ -5,8 +5,8 @@
 //! the unobservability index of the segment about the truth (`null` where singular), and
 //! `planner_curve` (only when the planner ran) `{t, rho: [...], radius: [...],
 //! xi: [... null where infinite], metric, value: [...], chosen, fallback}`: the planner's
-//! analysis at the start of the segment. Prints a summary table; a progress bar on stderr
-//! for runs longer than a few seconds.
+//! analysis at the start of the segment. Prints a summary table, and a progress bar on
+//! stderr when it is a terminal.
 //!
 //! Policies: `planner` (the observability planner of Table 1, `planner:METRIC` for another
 //! metric), `fixed:RHO,R`, `random` / `random:SEED` (see `baselines::parse_policy`).
@@ -22,68 +22,67 @@
 //! `--fixed RHO,R` is short for `--policy fixed:RHO,R`. The default name is
 //! `rollout_<policy>` (e.g. `out/rollout_planner.jsonl`).
 
-use baselines::progress::Progress;
+mod progress;
+
 use baselines::{Policy, parse_policy};
+use clap::Parser;
 use env_core::env::{Env, EnvConfig, RewardKind};
 use serde_json::json;
 use std::io::Write;
 use std::process::ExitCode;
 
+/// Scripted rollouts of a policy in a scenario.
+#[derive(Parser, Debug)]
+#[command(about = "Runs episodes of a scenario under a policy; one JSON line per decision")]
 struct Args {
+    /// Scenario: `paper` (Section IV) or `random` (truth drawn per episode).
+    #[arg(long, default_value = "paper")]
     scenario: String,
+    /// Policy: `planner`, `planner:METRIC`, `fixed:RHO,R` (lengths) or `random[:SEED]`.
+    #[arg(long, default_value = "fixed:30,10")]
     policy: String,
-    seeds: Vec<u64>,
-    episodes: usize,
+    /// Short for `--policy fixed:RHO,R`.
+    #[arg(long, value_name = "RHO,R", conflicts_with = "policy")]
+    fixed: Option<String>,
+    /// Episode seeds: `0,1,2` or `0..5` (end excluded); at least one.
+    #[arg(long, default_value = "0..5", value_parser = parse_seeds)]
+    seeds: Seeds,
+    /// Episodes per seed (≥ 1); the first is `reset(seed)`, the others continue the stream.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    episodes: u64,
+    /// Reward: `estimate_error`, `unobservability` or `information_gain`.
+    #[arg(long, default_value = "estimate_error", value_parser = parse_reward)]
     reward: RewardKind,
+    /// Output name (default `rollout_<policy>`): the file is `out/<name>.jsonl`.
+    #[arg(long)]
     name: Option<String>,
+    /// Output file (overrides `--name` for the path).
+    #[arg(long)]
     out: Option<String>,
 }
 
-fn parse_seeds(text: &str) -> Result<Vec<u64>, String> {
-    if let Some((a, b)) = text.split_once("..") {
-        let a: u64 = a.trim().parse().map_err(|e| format!("--seeds {a}: {e}"))?;
-        let b: u64 = b.trim().parse().map_err(|e| format!("--seeds {b}: {e}"))?;
-        return Ok((a..b).collect());
+/// A list of seeds (a newtype so clap takes it as one value).
+#[derive(Clone, Debug)]
+struct Seeds(Vec<u64>);
+
+fn parse_seeds(text: &str) -> Result<Seeds, String> {
+    let seeds: Vec<u64> = if let Some((a, b)) = text.split_once("..") {
+        let a: u64 = a.trim().parse().map_err(|e| format!("{a}: {e}"))?;
+        let b: u64 = b.trim().parse().map_err(|e| format!("{b}: {e}"))?;
+        (a..b).collect()
+    } else {
+        text.split(',')
+            .map(|s| s.trim().parse().map_err(|e| format!("{s}: {e}")))
+            .collect::<Result<_, _>>()?
+    };
+    if seeds.is_empty() {
+        return Err("at least one seed".into());
     }
-    text.split(',').map(|s| s.trim().parse().map_err(|e| format!("--seeds {s}: {e}"))).collect()
+    Ok(Seeds(seeds))
 }
 
-fn parse_args() -> Result<Args, String> {
-    let mut args = Args {
-        scenario: "paper".into(),
-        policy: "fixed:30,10".into(),
-        seeds: (0..5).collect(),
-        episodes: 1,
-        reward: RewardKind::EstimateError,
-        name: None,
-        out: None,
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        let mut value = || it.next().ok_or(format!("{flag} needs a value"));
-        match flag.as_str() {
-            "--scenario" => args.scenario = value()?,
-            "--policy" => args.policy = value()?,
-            "--fixed" => args.policy = format!("fixed:{}", value()?),
-            "--seeds" => args.seeds = parse_seeds(&value()?)?,
-            "--episodes" => args.episodes = value()?.parse().map_err(|e| format!("--episodes: {e}"))?,
-            "--reward" => {
-                args.reward =
-                    serde_json::from_value(json!(value()?)).map_err(|e| format!("--reward: {e}"))?;
-            }
-            "--name" => args.name = Some(value()?),
-            "--out" => args.out = Some(value()?),
-            "-h" | "--help" => return Err("see the doc comment of examples/rollout.rs for the flags".into()),
-            other => return Err(format!("unknown argument {other}")),
-        }
-    }
-    if args.episodes == 0 {
-        return Err("--episodes: at least 1".into());
-    }
-    if args.seeds.is_empty() {
-        return Err("--seeds: at least one seed".into());
-    }
-    Ok(args)
+fn parse_reward(text: &str) -> Result<RewardKind, String> {
+    serde_json::from_value(json!(text)).map_err(|e| e.to_string())
 }
 
 /// A file-name-safe form of a policy name (`fixed:30,10` → `fixed_30_10`).
@@ -100,7 +99,8 @@ fn run(args: &Args) -> Result<(), String> {
         EnvConfig { reward: args.reward, ..EnvConfig::named(&args.scenario).map_err(|e| e.to_string())? };
     let decisions = cfg.decisions();
     let mut env = Env::new(cfg).map_err(|e| e.to_string())?;
-    let mut policy: Box<dyn Policy> = parse_policy(&args.policy).map_err(|e| e.to_string())?;
+    let spec = args.fixed.as_ref().map_or_else(|| args.policy.clone(), |f| format!("fixed:{f}"));
+    let mut policy: Box<dyn Policy> = parse_policy(&spec).map_err(|e| e.to_string())?;
     let name = args.name.clone().unwrap_or_else(|| format!("rollout_{}", slug(&policy.name())));
     let path = args.out.clone().unwrap_or_else(|| format!("out/{name}.jsonl"));
     if let Some(dir) = std::path::Path::new(&path).parent() {
@@ -109,7 +109,8 @@ fn run(args: &Args) -> Result<(), String> {
     let file = std::fs::File::create(&path).map_err(|e| format!("{path}: {e}"))?;
     let mut out = std::io::BufWriter::new(file);
     let mut obs = vec![0.0; env.obs_dim()];
-    let progress = Progress::new("decisions", (args.seeds.len() * args.episodes * decisions) as u64);
+    let seeds = &args.seeds.0;
+    let progress = progress::bar(seeds.len() as u64 * args.episodes * decisions as u64, "decisions");
     let started = std::time::Instant::now();
     println!("scenario {}, policy {}", args.scenario, policy.name());
     println!(
@@ -117,7 +118,7 @@ fn run(args: &Args) -> Result<(), String> {
         "seed", "episode", "final error", "return", "final MAP", "formations rho (R)"
     );
     let mut finals = Vec::new();
-    for &seed in &args.seeds {
+    for &seed in seeds {
         for episode in 0..args.episodes {
             let episode_seed = (episode == 0).then_some(seed);
             env.reset(episode_seed, &mut obs).map_err(|e| e.to_string())?;
@@ -156,14 +157,16 @@ fn run(args: &Args) -> Result<(), String> {
             } else {
                 "(varies)".into()
             };
-            progress.println(&format!(
-                "{seed:>6} {episode:>8} {:>12.4} {ret:>12.4} {map:>28}   {} {radius}",
-                info.estimate_error,
-                rhos.join(",")
-            ));
+            progress.suspend(|| {
+                println!(
+                    "{seed:>6} {episode:>8} {:>12.4} {ret:>12.4} {map:>28}   {} {radius}",
+                    info.estimate_error,
+                    rhos.join(",")
+                )
+            });
         }
     }
-    progress.finish();
+    progress.finish_and_clear();
     out.flush().map_err(|e| e.to_string())?;
     let n = finals.len() as f64;
     let mean = finals.iter().sum::<f64>() / n;
@@ -178,7 +181,7 @@ fn run(args: &Args) -> Result<(), String> {
 }
 
 fn main() -> ExitCode {
-    match parse_args().and_then(|a| run(&a)) {
+    match run(&Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(msg) => {
             eprintln!("rollout: {msg}");

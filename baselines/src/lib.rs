@@ -36,7 +36,6 @@
 
 pub mod planner;
 pub mod policy;
-pub mod progress;
 
 pub use env_core::{Error, Result};
 pub use planner::{
