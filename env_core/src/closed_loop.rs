@@ -156,7 +156,7 @@ impl<F: FlowModel> ClosedLoop<F> {
         }
         if control.informed.len() != n {
             return Err(Error::config(
-                "formation.informed",
+                "formation.control.informed",
                 format!("{} flags", control.informed.len()),
                 format!("one flag per vehicle ({n})"),
             ));

@@ -500,9 +500,9 @@ impl<F: FlowModel + Clone> ClosedLoopSystem<F> {
     /// The paper's Fig. 3 / Fig. 5 setting: vehicles started *on* the target circle (no
     /// transient), in the flow `omega`, with the estimate equal to the truth.
     ///
-    /// The circle has radius `formation.radius`, turning direction `formation.direction`,
-    /// and centre `(0, formation.rho)` (the paper constrains centres to the y-axis: the
-    /// Rankine vortex is azimuthally symmetric). Vehicle `k` starts at polar angle
+    /// The circle has radius `formation.radius`, turning direction
+    /// `formation.control.direction`, and centre `(0, formation.rho)` (the paper constrains
+    /// centres to the y-axis: the Rankine vortex is azimuthally symmetric). Vehicle `k` starts at polar angle
     /// `angles[k]` about the centre (rad; `−π/2` is the point nearest the vortex centre),
     /// its heading making its inertial velocity tangent to the circle
     /// ([`state_on_circle`]).
