@@ -94,7 +94,8 @@ impl Plan {
     }
 }
 
-/// The chosen candidate: the smallest finite score (the first among equals), else the
+/// Eq. (37), `χ* = argmin ξ(χ)` over the candidates, generalised to any [`Metric`]'s
+/// score. The chosen candidate: the smallest finite score (the first among equals), else the
 /// fallback, the largest `σ_max` (the first among equals; candidate 0 when none is
 /// positive and finite). Returns `(index, fallback)`.
 pub fn choose(candidates: &[CandidateResult]) -> (usize, bool) {
