@@ -246,7 +246,7 @@ impl Env {
             t_opt: self.config.t_opt,
             states: self.sim.states(),
             estimate: &self.buf.map,
-            filter: &self.filter,
+            filter: Some(&self.filter),
             model: *self.sim.model(),
             dynamics: self.config.dynamics,
             control: &self.config.control,
