@@ -45,9 +45,10 @@
 
 use clap::Parser;
 use env_core::closed_loop::{ClosedLoop, DynamicsConfig};
-use env_core::env::{ControlConfig, Env, EnvConfig, formation_to_action, standard_normal};
+use env_core::env::segment::Noise;
+use env_core::env::{ControlConfig, Env, EnvConfig, SegmentBuffers, fly_segment, formation_to_action};
 use env_core::filter::{FilterPath, GridFilter};
-use env_core::flow::{AnyFlow, FlowModel, RankineVortex, Vec2};
+use env_core::flow::{AnyFlow, FlowModel, RankineVortex};
 use env_core::formation::FormationControl;
 use env_core::gramian::{ClosedLoopSystem, ControlFlow, GramianConfig, argmin_xi, sweep_formations};
 use env_core::vehicle::VehicleState;
@@ -134,12 +135,10 @@ fn push_states(out: &mut Vec<f64>, states: &[VehicleState]) {
     }
 }
 
-/// A source of standard normal deviates for one segment.
-trait Noise {
+/// A source of standard normal deviates for one segment that can start over.
+trait Restart: Noise {
     /// Back to the first deviate of the segment.
     fn restart(&mut self);
-    /// The next deviate.
-    fn next(&mut self) -> f64;
 }
 
 /// Deviates drawn from ChaCha8 as `Env::step` draws them, from a given stream position.
@@ -149,12 +148,15 @@ struct Drawn {
 }
 
 impl Noise for Drawn {
+    #[inline]
+    fn next_normal(&mut self) -> f64 {
+        self.rng.next_normal()
+    }
+}
+
+impl Restart for Drawn {
     fn restart(&mut self) {
         self.rng.clone_from(&self.start);
-    }
-    #[inline]
-    fn next(&mut self) -> f64 {
-        standard_normal(&mut self.rng)
     }
 }
 
@@ -165,67 +167,48 @@ struct Predrawn<'a> {
 }
 
 impl Noise for Predrawn<'_> {
-    fn restart(&mut self) {
-        self.i = 0;
-    }
     #[inline]
-    fn next(&mut self) -> f64 {
+    fn next_normal(&mut self) -> f64 {
         let z = self.z[self.i];
         self.i += 1;
         z
     }
 }
 
-/// Working memory of a segment.
-struct Buffers {
-    positions: Vec<Vec2>,
-    measurements: Vec<f64>,
-    map: Vec<f64>,
+impl Restart for Predrawn<'_> {
+    fn restart(&mut self) {
+        self.i = 0;
+    }
 }
 
-/// The loop body of `Env::step`, `steps` times: RK4 step, true flow + σ·η, filter update,
-/// MAP, estimate.
+/// The segment loop of `Env::step` itself ([`fly_segment`]), `steps` times, recording the
+/// deviates, MAP indices and states when `record` is given.
 fn segment<N: Noise>(
     sim: &mut ClosedLoop<AnyFlow>,
     filter: &mut GridFilter,
     sigma: [f64; 2],
     steps: usize,
     noise: &mut N,
-    buf: &mut Buffers,
+    buf: &mut SegmentBuffers,
     mut record: Option<&mut Record>,
-) {
-    let Buffers { positions, measurements, map } = buf;
+) -> Result<(), String> {
     if let Some(r) = record.as_deref_mut() {
         push_states(&mut r.trajectory, sim.states());
     }
-    for _ in 0..steps {
-        sim.step();
-        sim.true_flow_into(measurements);
-        for (k, s) in sim.states().iter().enumerate() {
-            positions[k] = s.position();
-            let ex = noise.next();
-            let ey = noise.next();
-            measurements[2 * k] += sigma[0] * ex;
-            measurements[2 * k + 1] += sigma[1] * ey;
-            if let Some(r) = record.as_deref_mut() {
-                r.noise.extend_from_slice(&[ex, ey]);
-            }
-        }
-        filter.update(positions, measurements).expect("finite measurements");
-        let idx = filter.map_index();
-        filter.node_into(idx, map);
-        sim.set_estimate(map).expect("a grid node is a valid estimate");
+    fly_segment(sim, filter, sigma, steps, noise, buf, |s| {
         if let Some(r) = record.as_deref_mut() {
-            r.map_index.push(idx);
-            push_states(&mut r.trajectory, sim.states());
+            r.noise.extend_from_slice(s.deviates);
+            r.map_index.push(s.map_index);
+            push_states(&mut r.trajectory, s.sim.states());
         }
-    }
+    })
+    .map_err(|e| e.to_string())
 }
 
 /// Milliseconds of `repeats` segments of `steps` steps on the filter path `path`, each from
 /// the start `st` (loop cloned, filter reset and noise restarted with the clock stopped),
 /// after two untimed warm-ups.
-fn time_segment<N: Noise>(
+fn time_segment<N: Restart>(
     cfg: &EnvConfig,
     st: &Start,
     path: FilterPath,
@@ -237,15 +220,14 @@ fn time_segment<N: Noise>(
     fcfg.path = path;
     let mut filter = GridFilter::new(AnyFlow::Rankine(RankineVortex), &fcfg).map_err(|e| e.to_string())?;
     let n = cfg.n_vehicles;
-    let mut buf =
-        Buffers { positions: vec![Vec2::zeros(); n], measurements: vec![0.0; 2 * n], map: st.map.clone() };
+    let mut buf = SegmentBuffers::new(n, st.map.clone());
     let mut ms = Vec::with_capacity(repeats);
     for rep in 0..repeats + 2 {
         let mut sim = st.sim.clone();
         filter.reset();
         noise.restart();
         let t0 = Instant::now();
-        segment(&mut sim, &mut filter, cfg.filter.sigma, steps, noise, &mut buf, None);
+        segment(&mut sim, &mut filter, cfg.filter.sigma, steps, noise, &mut buf, None)?;
         let dt = t0.elapsed().as_secs_f64() * 1e3;
         black_box((&sim, &buf.map));
         if rep >= 2 {
@@ -304,10 +286,9 @@ fn run(args: &Args) -> Result<Value, String> {
     let mut filter = GridFilter::new(model, &cfg.filter).map_err(err)?;
     let mut sim = st.sim.clone();
     let mut drawn = Drawn { start: st.rng.clone(), rng: st.rng.clone() };
-    let mut buf =
-        Buffers { positions: vec![Vec2::zeros(); n], measurements: vec![0.0; 2 * n], map: st.map.clone() };
+    let mut buf = SegmentBuffers::new(n, st.map.clone());
     let mut rec = Record::default();
-    segment(&mut sim, &mut filter, sigma, steps, &mut drawn, &mut buf, Some(&mut rec));
+    segment(&mut sim, &mut filter, sigma, steps, &mut drawn, &mut buf, Some(&mut rec))?;
     let map = buf.map.clone();
     let mut obs = vec![0.0; env.obs_dim()];
     env.step(&st.action, &mut obs).map_err(err)?;

@@ -27,7 +27,8 @@ def main() -> None:
     parser.add_argument("--out", default="out/mission.png")
     args = parser.parse_args()
 
-    env = gym.make("vortex_gym/VortexSamplingPaper-v0", render_mode="rgb_array")
+    # xi_true (the gramian about the truth, shown in the table) is computed on request only.
+    env = gym.make("vortex_gym/VortexSamplingPaper-v0", render_mode="rgb_array", compute_xi_true=True)
     planner = ObservabilityPlanner(env)
     obs, info = env.reset(seed=args.seed)
     truth = info["truth"]

@@ -337,7 +337,6 @@ impl Validate for EnvConfig {
     }
 }
 
-
 /// What [`Env::reset_with`](super::Env::reset_with) may change for one episode (Python's
 /// `reset(options=...)`). Unknown keys are an error naming the allowed ones.
 ///
@@ -370,8 +369,16 @@ impl ResetOptions {
         let de = &mut serde_json::Deserializer::from_str(text);
         serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
-            let field = if path == "." || path.is_empty() { "options".to_string() } else { format!("options.{path}") };
-            Error::config(field, e.into_inner(), format!("a JSON object with at most the keys {}", Self::KEYS))
+            let field = if path == "." || path.is_empty() {
+                "options".to_string()
+            } else {
+                format!("options.{path}")
+            };
+            Error::config(
+                field,
+                e.into_inner(),
+                format!("a JSON object with at most the keys {}", Self::KEYS),
+            )
         })
     }
 

@@ -113,7 +113,9 @@ pub fn fly_segment<N: Noise + ?Sized>(
         }
         let t = sim.time();
         let at = |what: &str| format!("{what} at step {step} of the segment (t = {t})");
-        filter.update(&buf.positions, &buf.measurements).map_err(|e| Error::numerical(at("filter update"), e, true))?;
+        filter
+            .update(&buf.positions, &buf.measurements)
+            .map_err(|e| Error::numerical(at("filter update"), e, true))?;
         let map_index = filter.map_index();
         filter.node_into(map_index, &mut buf.map);
         sim.set_estimate(&buf.map).map_err(|e| Error::numerical(at("estimate hand-off"), e, true))?;

@@ -1,8 +1,8 @@
 //! [`EnvSnapshot`]: an env's complete state in a serialisable form (for pickling), and its
 //! exact replay.
 
-use super::config::{EnvConfig, ResetOptions};
 use super::Env;
+use super::config::{EnvConfig, ResetOptions};
 use crate::error::{Error, Result};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};

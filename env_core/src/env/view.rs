@@ -48,4 +48,3 @@ impl AgentView<'_> {
         formation_to_action(&self.action, rho, radius)
     }
 }
-
