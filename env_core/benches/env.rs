@@ -1,5 +1,7 @@
-//! One environment step (one 50 s decision of the paper scenario, default 50³ grid) and a
-//! batch of 4 envs on 2 threads. Seeded; construction and reset outside the timed part.
+//! One environment step (one 50 s decision of the paper scenario, default 50³ grid) — as
+//! configured by default (no `xi_true`) and with `compute_xi_true = true` (what every step
+//! cost before `xi_true` became opt-in: the 6-run gramian about the truth) — and a batch of
+//! 4 envs on 2 threads. Seeded; construction and reset outside the timed part.
 //!
 //! `cargo bench -p env_core --bench env`
 
@@ -16,17 +18,19 @@ const ACTION: [f64; 2] = [-0.25, -5.0 / 7.0];
 fn bench_env(c: &mut Criterion) {
     let mut group = c.benchmark_group("env");
     group.sample_size(20);
-    let mut env = Env::new(EnvConfig::paper()).unwrap();
-    let mut obs = vec![0.0; env.obs_dim()];
-    env.reset(Some(0), &mut obs).unwrap();
-    group.bench_function("step_paper_50cubed", |b| {
-        b.iter(|| {
-            if env.is_done() {
-                env.reset(None, &mut obs).unwrap();
-            }
-            black_box(env.step(&ACTION, &mut obs).unwrap());
-        })
-    });
+    for (name, xi) in [("step_paper_50cubed", false), ("step_paper_50cubed_xi_true", true)] {
+        let mut env = Env::new(EnvConfig { compute_xi_true: xi, ..EnvConfig::paper() }).unwrap();
+        let mut obs = vec![0.0; env.obs_dim()];
+        env.reset(Some(0), &mut obs).unwrap();
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                if env.is_done() {
+                    env.reset(None, &mut obs).unwrap();
+                }
+                black_box(env.step(&ACTION, &mut obs).unwrap());
+            })
+        });
+    }
     let mut batch = Batch::uniform(EnvConfig::paper(), 4, 2, AutoReset::NextStep).unwrap();
     let (n, d) = (batch.len(), batch.obs_dim());
     let mut bobs = vec![0.0; n * d];
