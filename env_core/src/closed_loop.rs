@@ -24,6 +24,7 @@ use serde::{Deserialize, Serialize};
 /// Numerical integration scheme.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum Integrator {
     /// Classical 4th-order Runge-Kutta (default: error O(dt⁴), keeps the Lyapunov
     /// functions monotone to ~1e-9 at dt = 0.1).

@@ -132,6 +132,7 @@ fn merge(base: &mut serde_json::Value, over: &serde_json::Value) {
 /// Where the vehicles start. Random kinds draw headings uniformly in `[−π, π)`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[non_exhaustive]
 pub enum StartConfig {
     /// Positions uniform in the box `x ∈ [x0, x1]`, `y ∈ [y0, y1]` (length).
     Uniform {

@@ -318,6 +318,7 @@ impl FlowModel for RankineVortex {
 /// Any flow model of the crate, dispatched statically (one `match` per call, inlined).
 /// Configs build this; new models are added as variants.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum AnyFlow {
     /// The Rankine vortex, eqs. (7)-(8).
     Rankine(RankineVortex),
@@ -376,6 +377,7 @@ pub struct RankineParams {
 /// `{ model = "rankine", r_max = 30, v_max = 0.5, mu = 0.8 }`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "model", rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum FlowConfig {
     /// The Rankine vortex, eqs. (7)-(8).
     Rankine(RankineParams),

@@ -91,6 +91,7 @@ pub const SINGULAR_RTOL: f64 = 1e-12;
 /// How the output differences of eq. (21) are formed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum Centring {
     /// Eq. (21): central differences `α⁺ⁱ − α⁻ⁱ`, normalised by `1 / (4 ε_i ε_j)`
     /// (default: the paper's definition; needs `2M` runs, no unperturbed one).
@@ -105,6 +106,7 @@ pub enum Centring {
 /// Which flow the controller uses in a perturbed closed-loop run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum ControlFlow {
     /// The unperturbed estimate `Ω̂` in every run (default: eq. (1), the controller sees
     /// only the estimate; PAPER_NOTES.md).

@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 /// The gramian metric the planner optimises (Section II-B).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum Metric {
     /// Eq. (19): minimise the unobservability index `ξ = 1/σ_min` (default: the paper's
     /// choice, "since it measures the least observable state").
@@ -79,6 +80,7 @@ impl Metric {
 /// The integration horizon of each candidate's gramian.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum Horizon {
     /// The decision interval `T_opt` of the view (default: Section IV plans over the
     /// next `T_opt = 50` s).
@@ -111,6 +113,7 @@ impl Horizon {
 /// Where the vehicles of each candidate's simulation start.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
+#[non_exhaustive]
 pub enum PlannerStart {
     /// From the view's current vehicle states, transients included (default: Table 1).
     #[default]

@@ -11,6 +11,7 @@ use std::fmt;
 /// Which update path the filter uses.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum FilterPath {
     /// `amplitude` when the model has an amplitude parameter
     /// ([`FlowModel::amplitude_index`] is `Some`), else `generic` (default: the fastest
