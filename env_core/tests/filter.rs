@@ -326,7 +326,7 @@ fn posterior_sums_to_one_and_summaries_are_consistent() {
         // Reset returns to the prior.
         f.reset();
         assert_eq!(f.n_updates(), 0);
-        assert!((f.entropy() - f.max_entropy()).abs() < 1e-9);
+        assert!((f.summary().entropy - f.max_entropy()).abs() < 1e-9);
     }
 }
 

@@ -98,26 +98,6 @@ impl GridFilter {
         out.entropy = if entropy.is_finite() { entropy.max(0.0) } else { 0.0 };
     }
 
-    /// Posterior mean of each parameter ([`GridFilter::summary`]).
-    pub fn mean(&self) -> Vec<f64> {
-        self.summary().mean
-    }
-
-    /// Posterior standard deviation of each parameter ([`GridFilter::summary`]).
-    pub fn std_dev(&self) -> Vec<f64> {
-        self.summary().std_dev
-    }
-
-    /// Marginal posterior mass of each axis ([`GridFilter::summary`]).
-    pub fn marginals(&self) -> Vec<Vec<f64>> {
-        self.summary().marginals
-    }
-
-    /// Entropy of the grid mass in nats ([`GridFilter::summary`]).
-    pub fn entropy(&self) -> f64 {
-        self.summary().entropy
-    }
-
     /// Entropy of the uniform prior, `ln(Π nᵢ)` (nats): the normaliser of the entropy.
     pub fn max_entropy(&self) -> f64 {
         (self.len as f64).ln()
