@@ -2,6 +2,8 @@
 //!
 //! `cargo test --release -p env_core --test filter`
 
+mod common;
+use common::OpaqueRankine;
 use env_core::config::{ClosedLoopConfig, StartConfig, from_json_str, from_toml_str};
 use env_core::error::Error;
 use env_core::filter::{FilterConfig, FilterPath, GridAxis, GridFilter, GridSpec};
@@ -17,32 +19,6 @@ fn normal(rng: &mut Rng) -> f64 {
     let u1 = 1.0 - rng.random::<f64>(); // (0, 1]
     let u2 = rng.random::<f64>();
     (-2.0 * u1.ln()).sqrt() * (2.0 * PI * u2).cos()
-}
-
-/// The Rankine vortex behind a type the filter does not recognise: the amplitude path then
-/// uses the generic shape kernel `g = f(r; Ω with v_max = 1)`.
-#[derive(Debug, Clone, Copy)]
-struct OpaqueRankine;
-
-impl FlowModel for OpaqueRankine {
-    fn name(&self) -> &'static str {
-        "opaque_rankine"
-    }
-    fn params(&self) -> &'static [ParamSpec] {
-        RankineVortex.params()
-    }
-    fn velocity(&self, omega: &[f64], r: Vec2) -> Vec2 {
-        RankineVortex.velocity(omega, r)
-    }
-    fn sample(&self, omega: &[f64], r: Vec2) -> FlowSample {
-        RankineVortex.sample(omega, r)
-    }
-    fn max_speed(&self, omega: &[f64]) -> f64 {
-        RankineVortex.max_speed(omega)
-    }
-    fn amplitude_index(&self) -> Option<usize> {
-        Some(1)
-    }
 }
 
 /// A uniform flow `f = (u, w)`: no amplitude parameter.

@@ -6,37 +6,13 @@
 //! `cargo test --release -p env_core --test filter_props` (well under 20 s; proptest
 //! shrinks a failure to a small grid and run).
 
+mod common;
+use common::OpaqueRankine;
 use env_core::filter::{
     FilterConfig, FilterPath, GridAxis, GridFilter, GridSpec, ravel, unravel, unravel_iter,
 };
 use env_core::flow::{FlowModel, FlowSample, Mat2, ParamSpec, RankineVortex, Vec2};
 use proptest::prelude::*;
-
-/// The Rankine vortex behind a type that offers no amplitude kernel: the amplitude path
-/// then uses the shape kernel `g = f(r; Ω with v_max = 1)`.
-#[derive(Debug, Clone, Copy)]
-struct OpaqueRankine;
-
-impl FlowModel for OpaqueRankine {
-    fn name(&self) -> &'static str {
-        "opaque_rankine"
-    }
-    fn params(&self) -> &'static [ParamSpec] {
-        RankineVortex.params()
-    }
-    fn velocity(&self, omega: &[f64], r: Vec2) -> Vec2 {
-        RankineVortex.velocity(omega, r)
-    }
-    fn sample(&self, omega: &[f64], r: Vec2) -> FlowSample {
-        RankineVortex.sample(omega, r)
-    }
-    fn max_speed(&self, omega: &[f64]) -> f64 {
-        RankineVortex.max_speed(omega)
-    }
-    fn amplitude_index(&self) -> Option<usize> {
-        Some(RankineVortex::V_MAX)
-    }
-}
 
 /// A uniform flow `f = v (cos θ, sin θ)`, `Ω = (v, θ)`: linear in the *first* parameter,
 /// which may be negative (the amplitude axis spans 0, the row search sees both signs).

@@ -11,23 +11,12 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import vortex_gym
+from conftest import cheap
 from vortex_gym.envs import config_fields
 
 #: An 8³ grid and 4 decisions: a successful build is cheap. Random overrides merge into it
 #: (deeply, so a random `filter` leaves this small grid in place).
-CHEAP = {
-    "t_opt": 10.0,
-    "t_final": 40.0,
-    "filter": {
-        "grid": {
-            "axes": [
-                {"lower": 2, "upper": 100, "n": 8},
-                {"lower": 0.02, "upper": 1, "n": 8},
-                {"lower": 0.02, "upper": 1, "n": 8},
-            ]
-        }
-    },
-}
+CHEAP = cheap(10.0, 40.0)
 SETTINGS = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
 
 #: Names met inside the config (grid axes excluded: a random node count could ask for GBs).

@@ -9,16 +9,11 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import vortex_gym
+from conftest import cheap
 from vortex_gym.baselines import FixedPolicy, ObservabilityPlanner, RandomPolicy
 
 #: A cheap config: 5 s decisions, 4 per episode, a 12³ grid.
-CHEAP = dict(
-    t_opt=5.0,
-    t_final=20.0,
-    filter={"grid": {"axes": [{"lower": 2.0, "upper": 100.0, "n": 12},
-                              {"lower": 0.02, "upper": 0.98, "n": 12},
-                              {"lower": 0.0, "upper": 1.0, "n": 12}]}},
-)  # fmt: skip
+CHEAP = cheap(5.0, 20.0, n=12)
 PAPER = "vortex_gym/VortexSamplingPaper-v0"
 RANDOM = "vortex_gym/VortexSampling-v0"
 

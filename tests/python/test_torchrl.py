@@ -7,21 +7,10 @@ from torchrl.envs import GymEnv
 from torchrl.envs.utils import check_env_specs
 
 import vortex_gym
+from conftest import cheap
 
 #: A cheap mission: 8³ grid, 1 s decisions, 4 decisions per episode.
-CHEAP = {
-    "t_opt": 1.0,
-    "t_final": 4.0,
-    "filter": {
-        "grid": {
-            "axes": [
-                {"lower": 2, "upper": 100, "n": 8},
-                {"lower": 0.02, "upper": 1, "n": 8},
-                {"lower": 0.02, "upper": 1, "n": 8},
-            ]
-        }
-    },
-}
+CHEAP = cheap(1.0, 4.0)
 
 
 def test_torchrl_gym_env_builds_and_passes_check_env_specs():
