@@ -8,6 +8,7 @@
 //! |---|---|
 //! | [`ObservabilityPlanner`] | Table 1 / eq. (37): sweeps candidate formations `χ = (ρ, R)`, simulates the closed loop (1) from the current vehicle states over the horizon with the current MAP estimate as the nominal flow, computes the empirical gramian (21) of each and picks the smallest unobservability index `ξ` (19) (or another metric) |
 //! | [`FixedPolicy`] | always the same formation `(ρ, R)` |
+//! | [`HysteresisPlanner`] | the planner, leaving the held formation only for an optimum at least `margin` decades of `ξ` better, so the formation can settle |
 //! | [`RandomPolicy`] | a formation drawn uniformly from the action box at every decision (seeded) |
 //!
 //! Every policy implements [`Policy`]: the observation and the environment's
@@ -41,7 +42,7 @@ pub use env_core::{Error, Result};
 pub use planner::{
     CandidateResult, Horizon, Metric, ObservabilityPlanner, Plan, PlannerConfig, PlannerStart,
 };
-pub use policy::{FixedPolicy, RandomPolicy, parse_policy};
+pub use policy::{FixedPolicy, HysteresisPlanner, RandomPolicy, parse_policy};
 
 use env_core::env::AgentView;
 

@@ -1,5 +1,5 @@
-//! The reference policies: a fixed formation and uniformly random formations, and
-//! [`parse_policy`] for the command-line names of every policy.
+//! The reference policies: a fixed formation, uniformly random formations, the planner with
+//! hysteresis, and [`parse_policy`] for the command-line names of every policy.
 
 use crate::planner::ObservabilityPlanner;
 use crate::{Policy, Result};
@@ -114,9 +114,74 @@ impl Policy for RandomPolicy {
 /// | `planner` | [`ObservabilityPlanner::paper`] |
 /// | `planner:METRIC` | the same with another [`crate::Metric`] (`xi`, `condition`, `trace`, `det`, `sigma_max`) |
 /// | `fixed:RHO,R` | [`FixedPolicy`] |
+/// The observability planner with hysteresis: it plans every decision (Table 1) but leaves
+/// the formation it holds only when the new optimum's unobservability index beats the held
+/// formation's, evaluated in the same sweep from the same states, by at least `margin`
+/// decades: `log10 ξ(held) − log10 ξ(χ*) ≥ margin` (or the held one is singular and `χ*` is
+/// not). Otherwise it holds, so Theorem 2's formation can settle (it needs 360-520 s to
+/// converge, longer than `T_opt`; the paper's planner often jumps across ρ between
+/// decisions, the README's Figs. 7-8 notes). The held formation is always a candidate of
+/// the sweep (it was chosen from it). `margin = 0` is the paper's planner.
+#[derive(Clone, Debug)]
+pub struct HysteresisPlanner {
+    planner: ObservabilityPlanner,
+    margin: f64,
+    held: Option<(f64, f64, [f64; 2])>,
+}
+
+impl HysteresisPlanner {
+    /// The paper's planner with a switching margin of `margin` decades of `ξ` (finite, ≥ 0).
+    pub fn new(planner: ObservabilityPlanner, margin: f64) -> Result<Self> {
+        if !(margin.is_finite() && margin >= 0.0) {
+            return Err(Error::config("hysteresis.margin", margin, "[0, +inf) decades of xi"));
+        }
+        Ok(Self { planner, margin, held: None })
+    }
+}
+
+impl Policy for HysteresisPlanner {
+    /// `hysteresis:MARGIN`.
+    fn name(&self) -> String {
+        format!("hysteresis:{}", self.margin)
+    }
+
+    fn reset(&mut self, seed: Option<u64>) {
+        self.planner.reset(seed);
+        self.held = None;
+    }
+
+    fn act(&mut self, obs: &[f32], view: &AgentView<'_>) -> Result<[f64; 2]> {
+        let action = self.planner.act(obs, view)?;
+        let plan = self.planner.last_plan().expect("the planner keeps its plan");
+        let best = &plan.candidates[plan.chosen];
+        let held = self.held.and_then(|(rho, radius, a)| {
+            plan.candidates.iter().find(|c| c.rho == rho && c.radius == radius).map(|c| (c, a))
+        });
+        let keep = match held {
+            // A new episode (time 0) or a held formation outside this sweep: follow the plan.
+            _ if view.time == 0.0 => false,
+            None => false,
+            Some((h, _)) => {
+                let (xh, xb) = (h.metrics.xi, best.metrics.xi);
+                let better = if xh.is_finite() { xb.is_finite() && xh.log10() - xb.log10() >= self.margin } else { xb.is_finite() };
+                !better && !plan.fallback
+            }
+        };
+        if keep {
+            return Ok(held.expect("kept formations are held").1);
+        }
+        self.held = Some((best.rho, best.radius, action));
+        Ok(action)
+    }
+
+    fn last_plan(&self) -> Option<&crate::Plan> {
+        self.planner.last_plan()
+    }
+}
+
 /// | `random` or `random:SEED` | [`RandomPolicy`] (seed 0 by default) |
 pub fn parse_policy(spec: &str) -> Result<Box<dyn Policy>> {
-    let allowed = "`planner`, `planner:METRIC`, `fixed:RHO,R`, `random` or `random:SEED`";
+    let allowed = "`planner`, `planner:METRIC`, `hysteresis:MARGIN`, `fixed:RHO,R`, `random` or `random:SEED`";
     let bad = || Error::config("policy", spec, allowed);
     let (kind, arg) = match spec.split_once(':') {
         Some((k, a)) => (k, Some(a)),
@@ -128,6 +193,10 @@ pub fn parse_policy(spec: &str) -> Result<Box<dyn Policy>> {
             let metric = crate::Metric::from_name(m)?;
             let config = crate::PlannerConfig { metric, ..crate::PlannerConfig::paper() };
             Ok(Box::new(ObservabilityPlanner::new(config)?))
+        }
+        ("hysteresis", Some(m)) => {
+            let margin: f64 = m.trim().parse().map_err(|_| bad())?;
+            Ok(Box::new(HysteresisPlanner::new(ObservabilityPlanner::paper(), margin)?))
         }
         ("fixed", Some(a)) => {
             let (rho, radius) = a.split_once(',').ok_or_else(bad)?;

@@ -124,3 +124,33 @@ fn short_segments_with_held_actions_fly_the_same_mission() {
     }
     assert!(coarse.is_done() && fine.is_done());
 }
+
+#[test]
+fn hysteresis_zero_is_the_planner_and_a_huge_margin_holds_the_first_formation() {
+    use baselines::{HysteresisPlanner, ObservabilityPlanner};
+    let cfg = EnvConfig { t_opt: 10.0, t_final: 50.0, ..EnvConfig::paper() };
+    let run = |policy: &mut dyn Policy| {
+        let mut env = Env::new(cfg.clone()).unwrap();
+        let mut obs = vec![0.0; env.obs_dim()];
+        env.reset(Some(5), &mut obs).unwrap();
+        policy.reset(Some(5));
+        let mut actions = vec![];
+        let mut plans = vec![];
+        for _ in 0..5 {
+            let a = policy.act(&obs, &env.agent_view()).unwrap();
+            plans.push(policy.last_plan().unwrap().action);
+            actions.push(a);
+            env.step(&a, &mut obs).unwrap();
+        }
+        (actions, plans)
+    };
+    let (planner, _) = run(&mut ObservabilityPlanner::paper());
+    let (zero, _) = run(&mut HysteresisPlanner::new(ObservabilityPlanner::paper(), 0.0).unwrap());
+    assert_eq!(zero, planner);
+    let (held, plans) = run(&mut HysteresisPlanner::new(ObservabilityPlanner::paper(), 1e6).unwrap());
+    assert!(held.iter().all(|a| *a == held[0]), "{held:?}");
+    // ... while the plans underneath moved (else the test shows nothing).
+    assert!(plans.iter().any(|p| *p != plans[0]), "{plans:?}");
+    assert_eq!(parse_policy("hysteresis:0.5").unwrap().name(), "hysteresis:0.5");
+    assert!(parse_policy("hysteresis:-1").is_err());
+}

@@ -27,7 +27,7 @@ import numpy as np
 from . import _core
 from .envs import check_seed, config_overrides
 
-__all__ = ["ObservabilityPlanner", "FixedPolicy", "RandomPolicy", "BaselinePolicy"]
+__all__ = ["ObservabilityPlanner", "HysteresisPlanner", "FixedPolicy", "RandomPolicy", "BaselinePolicy"]
 
 
 def _find_core(env: Any) -> tuple[Any, Any]:
@@ -121,6 +121,19 @@ class ObservabilityPlanner(BaselinePolicy):
     def __init__(self, env: Any, **settings: Any) -> None:
         config = config_overrides(settings)
         super().__init__(env, _core.Policy.planner(config))
+
+
+class HysteresisPlanner(BaselinePolicy):
+    """The paper's planner with hysteresis: it plans every decision but leaves the formation
+    it holds only when the new optimum's ξ is at least ``margin`` decades better than the
+    held formation's in the same sweep, so Theorem 2's formation can settle. ``margin=0`` is
+    the paper's planner. (Rust: ``baselines::HysteresisPlanner``.)"""
+
+    def __init__(self, env: Any, margin: float = 1.0) -> None:
+        margin = float(margin)
+        if not (margin >= 0.0 and margin != float("inf")):
+            raise _core.ConfigError(f"invalid `margin` = {margin}: allowed [0, +inf) decades of xi")
+        super().__init__(env, _core.Policy.parse(f"hysteresis:{margin!r}"))
 
 
 class FixedPolicy(BaselinePolicy):

@@ -1,0 +1,306 @@
+"""The planner benchmark: every policy on the same held-out seeds of each scenario.
+
+    .venv/bin/python examples/benchmark_policies.py [--scenarios paper,random,hard] [--seeds 50]
+        [--models models] [--policies planner,hysteresis:1,...] [--out out/benchmark.json]
+
+Policies (``--policies``, comma-separated): ``planner`` (the paper's Table 1, ρ ∈ {0, 2, …, 80},
+R = 10), ``planner_rho_R`` (the planner over ρ × R ∈ {5, 10, 20, 40}), ``hysteresis:M`` (the
+planner that leaves its formation only for an optimum ``M`` decades of ξ better),
+``fixed:RHO,R``, ``random:SEED``, and every trained agent under ``--models`` (a folder with
+``run.json`` and ``model.zip``, see ``vortex_gym.train``) whose scenario matches — or all of
+them with ``--agents-everywhere`` (how a policy trained on one scenario does on the others).
+
+Every policy flies one episode per seed, the same seeds for every policy (the same truth,
+start, initial estimate and measurement noise): the comparison is paired. The seeds start at
+``--seed-base`` (default 2 000 000), disjoint from training (small integers) and from the
+training-time evaluation (1 000 000 + k).
+
+Per policy and scenario:
+- final normalised error ‖(Ω̂ − Ω)/span‖ at T_final; mission-mean error, the mean of the error
+  after each decision;
+- time until the error stays below 5 % (decision resolution): the fraction of episodes that
+  reach it, its Kaplan–Meier median (censoring happens only at T_final, so this is the
+  median when at least half reach it, else "not reached") and the restricted mean
+  E[min(T, T_final)] (an episode that never stays below 5 % counts T_final — a lower bound,
+  said so);
+- mean log10 ξ about the truth of the segments flown (capped at 12 where singular);
+- wall time per decision of the policy alone (the env's step excluded), per env: the time of
+  one batch decision divided by the number of envs (the planner sweeps in parallel);
+- 95 % BCa bootstrap intervals of the means (``scipy.stats.bootstrap``, 9999 resamples,
+  seeded); paired differences against the planner with BCa intervals, win / tie / loss
+  counts (|difference| ≤ 1e-9 is a tie) and the probability of improvement
+  P(policy < planner) + ½ P(tie).
+
+Writes ``out/benchmark.json`` (``{"<scenario>": {"<policy>": {"final_error": [...],
+"mean_error": [...], "time_to_5pct": [...], "mean_log10_xi": [...], "seeds": [...],
+"error_curve": [[...]], "wall_s_per_decision": x}}, "summary": {...}}``), ``out/benchmark.md``
+(the tables, also printed) and ``out/benchmark.png`` (error versus mission time per policy,
+mean with a 95 % band, one panel per scenario).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+import vortex_gym
+from vortex_gym.baselines import FixedPolicy, HysteresisPlanner, ObservabilityPlanner, RandomPolicy
+
+IDS = {"paper": "vortex_gym/VortexSamplingPaper-v0", "random": "vortex_gym/VortexSampling-v0"}
+if "vortex_gym/VortexSamplingHard-v0" in vortex_gym.ENV_IDS:
+    IDS["hard"] = "vortex_gym/VortexSamplingHard-v0"
+DEFAULT_POLICIES = "planner,hysteresis:1,planner_rho_R,fixed:0,10,fixed:30,10,fixed:60,10,fixed:80,40,random:0"
+TOL = 1e-9
+BAR = 0.05
+
+
+def split_policies(text: str) -> list[str]:
+    """``fixed:30,10`` carries a comma: a piece that starts with a digit joins the previous."""
+    out: list[str] = []
+    for piece in text.split(","):
+        if out and piece[:1].isdigit() or (out and piece.startswith("-")):
+            out[-1] += "," + piece
+        elif piece:
+            out.append(piece)
+    return out
+
+
+def make_policy(spec: str, venv: Any) -> Any:
+    if spec == "planner":
+        return ObservabilityPlanner(venv)
+    if spec == "planner_rho_R":
+        return ObservabilityPlanner(venv, radius=[5.0, 10.0, 20.0, 40.0])
+    kind, _, arg = spec.partition(":")
+    if kind == "hysteresis":
+        return PerEnv(venv, lambda: HysteresisPlanner(venv, float(arg or 1.0)))
+    if kind == "fixed":
+        rho, radius = (float(x) for x in arg.split(","))
+        return FixedPolicy(venv, rho, radius)
+    if kind == "random":
+        return RandomPolicy(venv, int(arg or 0))
+    if kind == "agent":
+        from vortex_gym.train import AgentPolicy
+
+        return AgentPolicy.load(arg)
+    raise SystemExit(f"unknown policy {spec!r}")
+
+
+class PerEnv:
+    """One instance of a stateful baseline per env of a batch (hysteresis holds a formation
+    per env), each acting on its own row."""
+
+    def __init__(self, venv: Any, make: Callable[[], Any]) -> None:
+        self.n = venv.num_envs
+        self.policies = [make() for _ in range(self.n)]
+
+    def predict(self, obs: np.ndarray, **_: Any) -> tuple[np.ndarray, None]:
+        rows = []
+        for i, p in enumerate(self.policies):
+            rows.append(np.asarray(p.core_policy.act_batch(p._core, i, np.ascontiguousarray(obs[i])), dtype=np.float32))
+        return np.stack(rows), None
+
+
+def run_policy(env_id: str, spec: str, seeds: list[int], env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    venv = gym.make_vec(
+        env_id, len(seeds), vectorization_mode="vector_entry_point", autoreset_mode=AutoresetMode.DISABLED,
+        compute_xi_true=True, **env_kwargs,
+    )  # fmt: skip
+    policy = make_policy(spec, venv)
+    obs, info = venv.reset(seed=seeds)
+    errors, xis, times = [info["estimate_error"].copy()], [], [info["time"].copy()]
+    state, start = None, np.ones(len(seeds), dtype=bool)
+    spent, decisions = 0.0, 0
+    terminated = np.zeros(len(seeds), dtype=bool)
+    while not terminated.all():
+        t0 = time.perf_counter()
+        actions, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+        spent += time.perf_counter() - t0
+        decisions += 1
+        obs, _, terminated, _, info = venv.step(actions)
+        start = np.zeros(len(seeds), dtype=bool)
+        errors.append(info["estimate_error"].copy())
+        xis.append(np.minimum(np.log10(info["xi_true"]), 12.0))
+        times.append(info["time"].copy())
+    venv.close()
+    err = np.array(errors).T  # (seeds, decisions + 1)
+    t = np.array(times)[:, 0]
+    below = err < BAR
+    tt: list[float | None] = []
+    for row in below:
+        stays = np.flatnonzero(~row)
+        k = 0 if stays.size == 0 else stays[-1] + 1
+        tt.append(float(t[k]) if k < len(t) else None)
+    return {
+        "seeds": seeds,
+        "t": t.tolist(),
+        "error_curve": err.tolist(),
+        "final_error": err[:, -1].tolist(),
+        "mean_error": err[:, 1:].mean(axis=1).tolist(),
+        "time_to_5pct": tt,
+        "mean_log10_xi": np.array(xis).T.mean(axis=1).tolist(),
+        "wall_s_per_decision": spent / max(decisions * len(seeds), 1),
+    }
+
+
+def bca(x: np.ndarray, seed: int = 0) -> tuple[float, float]:
+    """95 % BCa interval of the mean (the mean itself when the sample has no spread)."""
+    from scipy.stats import bootstrap
+
+    x = np.asarray(x, dtype=float)
+    if np.ptp(x) == 0:
+        return float(x[0]), float(x[0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = bootstrap((x,), np.mean, method="BCa", confidence_level=0.95, n_resamples=9999, random_state=seed)
+    lo, hi = r.confidence_interval
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        r = bootstrap((x,), np.mean, method="percentile", confidence_level=0.95, n_resamples=9999, random_state=seed)
+        lo, hi = r.confidence_interval
+    return float(lo), float(hi)
+
+
+def time_summary(tt: list[float | None], t_final: float) -> dict[str, Any]:
+    reached = sorted(x for x in tt if x is not None)
+    n = len(tt)
+    # Censoring only at T_final, after every event: KM equals the empirical survival curve.
+    median = reached[(n + 1) // 2 - 1] if len(reached) >= (n + 1) // 2 else None
+    restricted = [x if x is not None else t_final for x in tt]
+    return {"reached": len(reached), "n": n, "km_median": median, "restricted_mean": float(np.mean(restricted)),
+            "restricted_mean_ci": bca(np.array(restricted))}  # fmt: skip
+
+
+def summarise(results: dict[str, dict[str, Any]], reference: str = "planner") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    ref = results.get(reference)
+    for name, r in results.items():
+        t_final = r["t"][-1]
+        s: dict[str, Any] = {"wall_ms_per_decision": 1e3 * r["wall_s_per_decision"]}
+        for key in ("final_error", "mean_error", "mean_log10_xi"):
+            x = np.array(r[key])
+            s[key] = {"mean": float(x.mean()), "ci": bca(x)}
+        s["time_to_5pct"] = time_summary(r["time_to_5pct"], t_final)
+        if ref is not None and name != reference:
+            for key in ("final_error", "mean_error"):
+                d = np.array(r[key]) - np.array(ref[key])
+                wins, ties = int((d < -TOL).sum()), int((np.abs(d) <= TOL).sum())
+                s[f"{key}_vs_{reference}"] = {
+                    "mean_diff": float(d.mean()), "ci": bca(d), "wins": wins, "ties": ties,
+                    "losses": len(d) - wins - ties, "p_improvement": (wins + 0.5 * ties) / len(d),
+                }  # fmt: skip
+        out[name] = s
+    return out
+
+
+def table(scenario: str, summary: dict[str, Any], n: int) -> str:
+    lines = [
+        f"### {scenario} ({n} seeds)",
+        "",
+        "| policy | mission-mean error [95 % BCa] | final error [95 % BCa] | reach 5 % | KM median / restricted mean time to 5 % (s) | mean log10 ξ | Δ mission-mean vs planner [95 % BCa] | W/T/L | P(improve) | ms / decision |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for name, s in summary.items():
+        me, fe, tt, xi = s["mean_error"], s["final_error"], s["time_to_5pct"], s["mean_log10_xi"]
+        vs = s.get("mean_error_vs_planner")
+        med = "not reached" if tt["km_median"] is None else f"{tt['km_median']:.0f}"
+        cmp_ = (f"{vs['mean_diff']:+.4f} [{vs['ci'][0]:+.4f}, {vs['ci'][1]:+.4f}] | {vs['wins']}/{vs['ties']}/{vs['losses']} | "
+                f"{vs['p_improvement']:.2f}") if vs else "— | — | —"  # fmt: skip
+        lines.append(
+            f"| {name} | {me['mean']:.4f} [{me['ci'][0]:.4f}, {me['ci'][1]:.4f}] | {fe['mean']:.4f} "
+            f"[{fe['ci'][0]:.4f}, {fe['ci'][1]:.4f}] | {tt['reached']}/{tt['n']} | {med} / ≥ {tt['restricted_mean']:.0f} | "
+            f"{xi['mean']:.2f} | {cmp_} | {s['wall_ms_per_decision']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def plot(results: dict[str, dict[str, dict[str, Any]]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(results), figsize=(5.5 * len(results), 4.2), squeeze=False)
+    for ax, (scenario, res) in zip(axes[0], results.items()):
+        for name, r in res.items():
+            err = np.array(r["error_curve"])
+            t = np.array(r["t"])
+            m = err.mean(axis=0)
+            half = 1.96 * err.std(axis=0, ddof=1) / np.sqrt(len(err)) if len(err) > 1 else 0 * m
+            (line,) = ax.plot(t, m, label=name, lw=1.4)
+            ax.fill_between(t, np.maximum(m - half, 1e-6), m + half, color=line.get_color(), alpha=0.15)
+        ax.set_yscale("log")
+        ax.set_xlabel("mission time (s)")
+        ax.set_ylabel("normalised error ‖(Ω̂ − Ω)/span‖")
+        ax.set_title(f"{scenario}: mean over seeds, 95 % band")
+        ax.axhline(BAR, color="k", lw=0.6, ls=":")
+    axes[0][-1].legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def agents(models: Path, scenario: str, everywhere: bool) -> list[str]:
+    if not models.is_dir():
+        return []
+    out = []
+    for run in sorted(models.glob("*/run.json")):
+        trained_on = json.loads(run.read_text())["settings"]["scenario"]
+        if everywhere or trained_on == scenario:
+            out.append(f"agent:{run.parent}")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--scenarios", default=",".join(IDS))
+    p.add_argument("--seeds", type=int, default=50)
+    p.add_argument("--seed-base", type=int, default=2_000_000)
+    p.add_argument("--policies", default=DEFAULT_POLICIES)
+    p.add_argument("--models", default="models")
+    p.add_argument("--agents-everywhere", action="store_true", help="run every agent on every scenario")
+    p.add_argument("--env-kwargs", default="{}", help="JSON of EnvConfig overrides for every scenario (e.g. a cheap grid)")
+    p.add_argument("--out", default="out/benchmark.json")
+    args = p.parse_args(argv)
+    seeds = list(range(args.seed_base, args.seed_base + args.seeds))
+    env_kwargs = json.loads(args.env_kwargs)
+    results: dict[str, dict[str, Any]] = {}
+    summaries: dict[str, Any] = {}
+    md = []
+    started = time.perf_counter()
+    for scenario in args.scenarios.split(","):
+        if scenario not in IDS:
+            raise SystemExit(f"unknown scenario {scenario!r}: allowed {', '.join(IDS)}")
+        specs = split_policies(args.policies) + agents(Path(args.models), scenario, args.agents_everywhere)
+        res = {}
+        for spec in specs:
+            t0 = time.perf_counter()
+            name = spec if not spec.startswith("agent:") else "agent:" + Path(spec[6:]).name
+            res[name] = run_policy(IDS[scenario], spec, seeds, env_kwargs)
+            print(f"[{scenario}] {name}: mission-mean error {np.mean(res[name]['mean_error']):.4f} "
+                  f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)  # fmt: skip
+        results[scenario] = res
+        summaries[scenario] = summarise(res)
+        md.append(table(scenario, summaries[scenario], len(seeds)))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    doc = {**results, "summary": summaries,
+           "meta": {"seeds": seeds, "wall_s": time.perf_counter() - started, "command": " ".join(sys.argv)}}  # fmt: skip
+    out.write_text(json.dumps(doc))
+    text = "\n\n".join(md)
+    out.with_suffix(".md").write_text(text + "\n")
+    plot(results, out.with_suffix(".png"))
+    print(text)
+    print(f"\nwrote {out}, {out.with_suffix('.md')}, {out.with_suffix('.png')} in {time.perf_counter() - started:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,298 @@
+"""Train stable-baselines3 agents that choose sampling formations (console script
+``vortex-gym-train``, also ``python -m vortex_gym.train``).
+
+The agents train on the native Rust batch through :class:`vortex_gym.sb3.VortexVecEnv` (CPU),
+are evaluated periodically on held-out seeds, and everything needed to reproduce and reuse a
+run is written beside the model::
+
+    vortex-gym-train --algo ppo --scenario hard --total-timesteps 60000 --out models/ppo_hard
+
+    models/ppo_hard/
+        model.zip            the final model (``PPO.load``)
+        best_model.zip       the best model on the held-out evaluation seeds
+        vecnormalize.pkl     the observation/reward normalisation (only with --vecnormalize)
+        run.json             the exact command, settings, budget, seed, versions, wall time,
+                             and the evaluation curve
+        progress.csv         SB3's training log (TensorBoard too, when installed)
+        checkpoints/         periodic checkpoints
+
+Defaults, chosen for this task: one decision (one step) is 50 s of flight and an episode is 8
+decisions, so a rollout of ``n_steps = 64`` per env holds 8 whole episodes per env and
+``gamma = 0.95`` sees past the end of an episode (the reward is dense, every decision is
+scored); the MLP is small (64 × 64): the observation is 33 numbers. SAC/TD3 start learning
+after 1000 decisions (125 episodes of exploration).
+
+Held-out evaluation: every ``--eval-freq`` decisions the current policy flies
+``--eval-episodes`` episodes seeded ``EVAL_SEED_BASE + k`` (disjoint from training seeds,
+which start at ``--seed``; each env of the training batch continues its own stream), and the
+mission-mean normalised error (the mean of ``info["estimate_error"]`` after each decision) is
+logged as ``eval/mission_mean_error`` beside ``eval/mean_reward``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ALGOS", "EVAL_SEED_BASE", "AgentPolicy", "main", "make_env", "parse_args", "train"]
+
+#: The algorithms offered: name → (module, class).
+ALGOS = {
+    "ppo": ("stable_baselines3", "PPO"),
+    "a2c": ("stable_baselines3", "A2C"),
+    "sac": ("stable_baselines3", "SAC"),
+    "td3": ("stable_baselines3", "TD3"),
+    "recurrent_ppo": ("sb3_contrib", "RecurrentPPO"),
+}
+
+#: First seed of the held-out evaluation episodes (training seeds are small integers).
+EVAL_SEED_BASE = 1_000_000
+
+
+def _algo_class(name: str) -> Any:
+    import importlib
+
+    module, cls = ALGOS[name]
+    return getattr(importlib.import_module(module), cls)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line (see the module docstring)."""
+    p = argparse.ArgumentParser(prog="vortex-gym-train", description=__doc__.splitlines()[0])
+    p.add_argument("--algo", choices=sorted(ALGOS), default="ppo", help="SB3 / sb3-contrib algorithm (default ppo)")
+    p.add_argument("--total-timesteps", type=int, default=60_000, help="decisions to train on (default 60000)")
+    p.add_argument("--num-envs", type=int, default=4, help="envs in the Rust batch (default 4 = 2 x cores)")
+    p.add_argument("--threads", type=int, default=0, help="Rust threads (default 0: one per core)")
+    p.add_argument("--scenario", default="hard", help="paper, random or hard (default hard)")
+    p.add_argument("--reward", default="estimate_error", help="estimate_error, unobservability or information_gain")
+    p.add_argument("--env-kwargs", default="{}", help="JSON object of further EnvConfig fields")
+    p.add_argument("--seed", type=int, default=0, help="seed of the model and of the training envs (env i: seed + i)")
+    p.add_argument("--gamma", type=float, default=0.95)
+    p.add_argument("--learning-rate", type=float, default=3e-4)
+    p.add_argument("--n-steps", type=int, default=64, help="PPO/A2C rollout length per env (default 64 = 8 episodes)")
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--net", default="64,64", help="hidden layer sizes of policy and value nets")
+    p.add_argument(
+        "--vecnormalize",
+        choices=["none", "obs", "reward", "both"],
+        default="none",
+        help="VecNormalize: the observation is already scaled to [-5, 5], so off by default",
+    )
+    p.add_argument("--eval-freq", type=int, default=5_000, help="decisions between held-out evaluations (0: none)")
+    p.add_argument("--eval-episodes", type=int, default=16)
+    p.add_argument("--checkpoint-freq", type=int, default=20_000, help="decisions between checkpoints (0: none)")
+    p.add_argument("--out", default=None, help="output folder (default models/<algo>_<scenario>_<seed>)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="SB3's progress bar (default: when stderr is a terminal)")  # fmt: skip
+    p.add_argument("--torch-threads", type=int, default=1, help="torch threads (1: deterministic, leaves cores to Rust)")
+    args = p.parse_args(argv)
+    if args.total_timesteps <= 0 or args.num_envs <= 0:
+        p.error("--total-timesteps and --num-envs must be positive")
+    if args.out is None:
+        args.out = f"models/{args.algo}_{args.scenario}_{args.seed}"
+    return args
+
+
+def make_env(scenario: str, num_envs: int, reward: str, threads: int = 0, **kwargs: Any) -> Any:
+    """A monitored SB3 ``VecEnv`` of ``num_envs`` envs of ``scenario`` over the Rust batch."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from .sb3 import VortexVecEnv
+
+    return VecMonitor(VortexVecEnv(num_envs=num_envs, scenario=scenario, threads=threads, reward=reward, **kwargs))
+
+
+def mission_mean_errors(policy: Any, venv: Any, seeds: list[int]) -> np.ndarray:
+    """The mission-mean normalised error of ``policy`` on one episode per seed: the mean of
+    ``info["estimate_error"]`` after each decision. ``venv`` has ``len(seeds)`` envs."""
+    if not _consecutive(seeds) or len(seeds) != venv.num_envs:
+        raise ValueError("evaluation seeds must be num_envs consecutive seeds (env i gets seeds[0] + i)")
+    venv.seed(seeds[0])
+    obs = venv.reset()
+    n = venv.num_envs
+    sums, counts, done = np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool)
+    state, starts = None, np.ones(n, dtype=bool)
+    while not done.all():
+        actions, state = policy.predict(obs, state=state, episode_start=starts, deterministic=True)
+        obs, _, dones, infos = venv.step(actions)
+        for i, info in enumerate(infos):
+            if not done[i]:
+                sums[i] += info["estimate_error"]
+                counts[i] += 1
+        done |= dones
+        starts = dones
+    return sums / counts
+
+
+def _consecutive(seeds: list[int]) -> bool:
+    return all(b == a + 1 for a, b in zip(seeds, seeds[1:]))
+
+
+class AgentPolicy:
+    """A trained SB3 model as a policy with SB3's ``predict`` signature, applying the
+    run's saved observation normalisation (if any), so the benchmark runs agents and
+    baselines alike. ``AgentPolicy.load(folder)`` reads ``model.zip`` (or ``best_model.zip``
+    with ``best=True``), ``vecnormalize.pkl`` and ``run.json``."""
+
+    def __init__(self, model: Any, obs_rms: Any = None, clip_obs: float = 10.0, epsilon: float = 1e-8, name: str = "agent"):
+        self.model, self.obs_rms, self.clip_obs, self.epsilon, self.name = model, obs_rms, clip_obs, epsilon, name
+
+    @classmethod
+    def load(cls, folder: str | os.PathLike, best: bool = False, name: str | None = None) -> AgentPolicy:
+        import pickle
+
+        folder = Path(folder)
+        run = json.loads((folder / "run.json").read_text())
+        model = _algo_class(run["settings"]["algo"]).load(folder / ("best_model.zip" if best else "model.zip"), device="cpu")
+        obs_rms, clip, eps = None, 10.0, 1e-8
+        norm = folder / "vecnormalize.pkl"
+        if norm.exists():
+            with norm.open("rb") as f:
+                vn = pickle.load(f)
+            if vn.norm_obs:
+                obs_rms, clip, eps = vn.obs_rms, vn.clip_obs, vn.epsilon
+        return cls(model, obs_rms, clip, eps, name or folder.name)
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True):
+        obs = np.asarray(observation, dtype=np.float32)
+        if self.obs_rms is not None:
+            obs = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon), -self.clip_obs, self.clip_obs)
+            obs = obs.astype(np.float32)
+        actions, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        return np.clip(actions, -1.0, 1.0).astype(np.float32), state
+
+
+def train(args: argparse.Namespace, argv: list[str] | None = None) -> dict[str, Any]:
+    """Trains one agent as ``args`` says; returns the run record (also in ``run.json``)."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(args.torch_threads)
+    set_random_seed(args.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env_kwargs = json.loads(args.env_kwargs)
+    venv = make_env(args.scenario, args.num_envs, args.reward, args.threads, **env_kwargs)
+    venv.seed(args.seed)
+    if args.vecnormalize != "none":
+        venv = VecNormalize(
+            venv, norm_obs=args.vecnormalize in ("obs", "both"), norm_reward=args.vecnormalize in ("reward", "both"), gamma=args.gamma
+        )
+    eval_seeds = list(range(EVAL_SEED_BASE, EVAL_SEED_BASE + args.eval_episodes))
+    eval_env = make_env(args.scenario, args.eval_episodes, "estimate_error", args.threads, **env_kwargs) if args.eval_freq else None
+
+    net = [int(x) for x in args.net.split(",") if x]
+    cls = _algo_class(args.algo)
+    common: dict[str, Any] = dict(gamma=args.gamma, learning_rate=args.learning_rate, seed=args.seed, device="cpu", verbose=0)
+    if args.algo in ("ppo", "recurrent_ppo"):
+        common.update(n_steps=args.n_steps, batch_size=args.batch_size, policy_kwargs={"net_arch": net})
+    elif args.algo == "a2c":
+        common.update(n_steps=max(1, args.n_steps // 8), policy_kwargs={"net_arch": net})
+    else:  # sac, td3
+        common.update(batch_size=args.batch_size, learning_starts=1000, policy_kwargs={"net_arch": net})
+    policy = "MlpLstmPolicy" if args.algo == "recurrent_ppo" else "MlpPolicy"
+    model = cls(policy, venv, **common)
+    formats = ["csv"]
+    try:
+        import tensorboard  # noqa: F401
+
+        formats.append("tensorboard")
+    except ImportError:
+        pass
+    model.set_logger(configure(str(out), formats))
+
+    curve: list[dict[str, float]] = []
+    best = {"error": float("inf")}
+
+    class HeldOutEval(BaseCallback):
+        """Every ``eval_freq`` decisions: the mission-mean error on the held-out seeds."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.next_at = args.eval_freq
+
+        def _on_step(self) -> bool:
+            if eval_env is None or self.num_timesteps < self.next_at:
+                return True
+            self.next_at += args.eval_freq
+            agent = AgentPolicy(self.model, getattr(venv, "obs_rms", None) if args.vecnormalize in ("obs", "both") else None)
+            errors = mission_mean_errors(agent, eval_env, eval_seeds)
+            err = float(errors.mean())
+            self.logger.record("eval/mission_mean_error", err)
+            curve.append({"timesteps": int(self.num_timesteps), "mission_mean_error": err, "wall_s": time.perf_counter() - t0})
+            if err < best["error"]:
+                best["error"] = err
+                self.model.save(out / "best_model.zip")
+            return True
+
+    callbacks: list[Any] = [HeldOutEval()]
+    if args.checkpoint_freq:
+        callbacks.append(CheckpointCallback(max(1, args.checkpoint_freq // args.num_envs), str(out / "checkpoints"), "model"))
+    progress = sys.stderr.isatty() if args.progress is None else args.progress
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=args.total_timesteps, callback=CallbackList(callbacks), progress_bar=progress)
+    wall = time.perf_counter() - t0
+    model.save(out / "model.zip")
+    if isinstance(venv, VecNormalize):
+        venv.save(str(out / "vecnormalize.pkl"))
+    final = None
+    if eval_env is not None:
+        agent = AgentPolicy(model, getattr(venv, "obs_rms", None) if args.vecnormalize in ("obs", "both") else None)
+        final = float(mission_mean_errors(agent, eval_env, eval_seeds).mean())
+        if final < best["error"]:
+            best["error"] = final
+            model.save(out / "best_model.zip")
+    import gymnasium
+    import stable_baselines3
+
+    from . import __version__
+
+    record = {
+        "command": "vortex-gym-train " + shlex.join(sys.argv[1:] if argv is None else argv),
+        "settings": vars(args),
+        "budget": {"total_timesteps": args.total_timesteps, "num_envs": args.num_envs},
+        "wall_s": wall,
+        "eval_seeds": eval_seeds,
+        "eval_curve": curve,
+        "final_eval_mission_mean_error": final,
+        "best_eval_mission_mean_error": None if final is None else best["error"],
+        "versions": {
+            "vortex_gym": __version__,
+            "stable_baselines3": stable_baselines3.__version__,
+            "torch": torch.__version__,
+            "gymnasium": gymnasium.__version__,
+            "python": platform.python_version(),
+        },
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+    }
+    (out / "run.json").write_text(json.dumps(record, indent=2))
+    venv.close()
+    if eval_env is not None:
+        eval_env.close()
+    return record
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    record = train(args, argv)
+    print(
+        f"trained {args.algo} on {args.scenario} for {args.total_timesteps} decisions in {record['wall_s']:.0f} s; "
+        f"held-out mission-mean error {record['final_eval_mission_mean_error']}; wrote {args.out}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
