@@ -1,0 +1,67 @@
+"""Learning that can fail: a short PPO run on a cheap configuration, with fixed seeds, must
+beat the untrained policy and the random policy on held-out seeds by a stated margin; and the
+benchmark script runs end to end on a tiny budget.
+
+The configuration (2 vehicles, σ = 0.3, a 12³ grid, 4 decisions of 10 s, truth drawn per
+episode) widens the ρ bound to [0, 300] so the untrained policy (actions near 0: ρ ≈ 150, far
+outside the vortex) samples badly; the agent must learn to fly closer. CPU torch with one
+thread and fixed seeds is deterministic, so the outcome is reproducible here; the margin
+(10 %) leaves room for other torch builds.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3 import PPO  # noqa: E402
+
+from conftest import cheap  # noqa: E402
+from vortex_gym.baselines import RandomPolicy  # noqa: E402
+from vortex_gym.train import AgentPolicy, make_env, mission_mean_errors, parse_args, train  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+KW = cheap(10.0, 40.0, n=12, n_vehicles=2, action={"rho": [0.0, 300.0], "radius": [5.0, 40.0]})
+KW["filter"]["sigma"] = [0.3, 0.3]
+HELD_OUT = list(range(5000, 5016))
+MARGIN = 0.9
+
+
+def test_short_ppo_beats_the_untrained_and_the_random_policy(tmp_path):
+    argv = ["--scenario", "random", "--total-timesteps", "8192", "--num-envs", "4", "--eval-freq", "0",
+            "--checkpoint-freq", "0", "--seed", "0", "--out", str(tmp_path / "ppo"), "--env-kwargs", json.dumps(KW),
+            "--no-progress"]  # fmt: skip
+    record = train(parse_args(argv), argv)
+    assert record["budget"]["total_timesteps"] == 8192
+    ev = make_env("random", len(HELD_OUT), "estimate_error", **KW)
+    trained = mission_mean_errors(AgentPolicy.load(tmp_path / "ppo"), ev, HELD_OUT).mean()
+    untrained_model = PPO("MlpPolicy", ev, seed=0, device="cpu", policy_kwargs={"net_arch": [64, 64]})
+    untrained = mission_mean_errors(AgentPolicy(untrained_model), ev, HELD_OUT).mean()
+    random = mission_mean_errors(RandomPolicy(ev, 1), ev, HELD_OUT).mean()
+    print(f"held-out mission-mean error: trained {trained:.4f}, untrained {untrained:.4f}, random {random:.4f}")
+    assert trained < MARGIN * untrained, (trained, untrained)
+    assert trained < MARGIN * random, (trained, random)
+    run = json.loads((tmp_path / "ppo" / "run.json").read_text())
+    assert run["command"].startswith("vortex-gym-train ") and run["settings"]["algo"] == "ppo"
+
+
+def test_benchmark_script_runs_end_to_end_on_a_tiny_budget(tmp_path):
+    out = tmp_path / "bench.json"
+    cmd = [sys.executable, str(ROOT / "examples" / "benchmark_policies.py"), "--scenarios", "paper,random",
+           "--seeds", "3", "--policies", "planner,hysteresis:1,fixed:30,10,random:0", "--models", str(tmp_path / "none"),
+           "--env-kwargs", json.dumps(cheap(10.0, 30.0, n=10)), "--out", str(out)]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=300)
+    doc = json.loads(out.read_text())
+    for scenario in ("paper", "random"):
+        for policy in ("planner", "hysteresis:1", "fixed:30,10", "random:0"):
+            r = doc[scenario][policy]
+            assert len(r["final_error"]) == len(r["mean_error"]) == len(r["time_to_5pct"]) == 3
+            assert np.all(np.isfinite(r["mean_error"]))
+        s = doc["summary"][scenario]["fixed:30,10"]["mean_error_vs_planner"]
+        assert s["wins"] + s["ties"] + s["losses"] == 3 and 0.0 <= s["p_improvement"] <= 1.0
+    assert out.with_suffix(".png").stat().st_size > 10_000 and "| planner |" in out.with_suffix(".md").read_text()
