@@ -93,8 +93,14 @@ figures: fig2 venv ## Figs. 2, 3, 5, 7, 8 under out/ (JSON + PNG)
 	$(CARGO) run $(PROFILE) --locked -p baselines --example fig78
 	$(VPY) examples/plot_fig78.py
 
-study: ## The 20-seed policy study: out/policy_study.{json,md}
+study: develop ## The planner benchmark: every policy and trained agent on held-out seeds of each scenario: out/benchmark.{json,md,png}
+	$(VPY) examples/benchmark_policies.py --out out/benchmark.json
+
+policy-study: ## The 20-seed paper-scenario policy study (Rust): out/policy_study.{json,md}
 	$(CARGO) run $(PROFILE) --locked -p baselines --example policy_study
+
+train: develop ## Train a PPO agent on the hard scenario (see vortex_gym.train; ARGS="..." adds options)
+	$(VPY) examples/train_sb3.py $(ARGS)
 
 venv: $(VENV)/.installed ## Python virtualenv with requirements.txt
 
