@@ -675,3 +675,52 @@ fn log_marginal_2d_is_the_log_of_the_pairwise_marginal_mass() {
         assert_eq!(filter.log_marginal_2d(i, j).unwrap_err().field(), Some("axes"));
     }
 }
+
+/// The summary's full pass over the grid, as it was before the amplitude path skipped the
+/// rows far below the MAP: `(Σ e, Σ e d)` and the marginal masses.
+fn reference_summary(filter: &GridFilter) -> (f64, Vec<Vec<f64>>) {
+    let mut mass = vec![0.0; filter.len()];
+    filter.raw_log_posterior_into(&mut mass);
+    let max = mass.iter().copied().fold(env_core::filter::LOG_FLOOR, f64::max);
+    let (mut sum, mut weighted) = (0.0, 0.0);
+    for l in mass.iter_mut() {
+        let d = *l - max;
+        let e = if d < -746.0 { 0.0 } else { d.exp() };
+        sum += e;
+        weighted += e * d;
+        *l = e;
+    }
+    let inv = 1.0 / sum;
+    mass.iter_mut().for_each(|p| *p *= inv);
+    let entropy = sum.ln() - weighted * inv;
+    let shape = filter.shape().to_vec();
+    let marginals = (0..shape.len())
+        .map(|d| {
+            let inner: usize = shape[d + 1..].iter().product();
+            let mut m = vec![0.0; shape[d]];
+            for (k, chunk) in mass.chunks_exact(inner).enumerate() {
+                m[k % shape[d]] += chunk.iter().sum::<f64>();
+            }
+            m
+        })
+        .collect();
+    (entropy.max(0.0), marginals)
+}
+
+#[test]
+fn summary_skipping_far_rows_is_bit_identical_to_the_full_pass() {
+    let truth = [30.0, 0.5, 0.8];
+    let mut rng = Rng::seed_from_u64(77);
+    let mut filter = GridFilter::new(RankineVortex, &FilterConfig::default()).unwrap();
+    let mut circles = Circles::new();
+    for step in 0..600 {
+        circles.step(&truth, 0.1, &mut rng);
+        filter.update(&circles.positions, &circles.measurements).unwrap();
+        if step % 50 == 0 || step < 5 {
+            let (entropy, marginals) = reference_summary(&filter);
+            let s = filter.summary();
+            assert_eq!(s.entropy.to_bits(), entropy.to_bits(), "entropy at step {step}");
+            assert_eq!(s.marginals, marginals, "marginals at step {step}");
+        }
+    }
+}

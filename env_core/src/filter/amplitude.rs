@@ -17,7 +17,7 @@
 //! [`FlowModel::velocity`] ([`shape_update`]).
 
 use super::grid::{GridAxis, stride, unravel_iter};
-use super::map_search::RowHint;
+use super::map_search::{RowHint, SkipTest};
 use super::rankine_kernel::RankineKernel;
 use super::{FilterConfig, TwoLevel, clamp_log};
 use crate::flow::{AmplitudeKernel, FlowModel, RankineVortex, Vec2};
@@ -190,6 +190,57 @@ impl AmpCore {
 /// Amplitude path for any amplitude model, eq. (25) with `g = f(r; Ω' with Ω_a = 1)`:
 /// `A += gᵀ Σ⁻¹ g`, `B += gᵀ Σ⁻¹ α̃` at every node `j` of the grid of `Ω'`
 /// (`reduced_shape`: the grid's shape with `n_a = 1`), `O(Π_{i≠a} nᵢ · N)` per update.
+impl AmpCore {
+    /// The summary's pass over the grid: `e = exp(L − max)` of every node into `out` (flat
+    /// grid order) and `(Σ e, Σ e (L − max))` summed in flat order, `max` the largest
+    /// (clamped) log posterior (the MAP node's value).
+    ///
+    /// A row of `Ω'` whose every computed value lies below `t = max − 1000` (the MAP
+    /// search's [`SkipTest`], which bounds the computed values of a row by its peak) has
+    /// `L − max < −800` at every node, where [`exp_rel`](super::exp_rel) gives exactly 0:
+    /// its nodes are written as 0 without evaluation. Adding those zeros leaves both sums
+    /// unchanged, so the result is bit-identical to the full pass. No skip when `max` is
+    /// so large that `max − t` is not about 1000 (then every row is evaluated).
+    pub(super) fn exp_mass_into(&self, v: &[f64], max: f64, out: &mut [f64]) -> (f64, f64) {
+        let nv = v.len();
+        let inner = self.inner;
+        let half_c = self.half_c();
+        let t = max - 1000.0;
+        let test = (max - t >= 800.0).then(|| SkipTest::new(t, half_c, self.v_abs_max));
+        let mut live = vec![true; inner];
+        let (mut sum, mut weighted) = (0.0, 0.0);
+        for o in 0..self.outer {
+            let mut any = false;
+            for (i, l) in live.iter_mut().enumerate() {
+                let j = o * inner + i;
+                *l = test.is_none_or(|t| !t.skips(self.a.get(j), self.b.get(j)));
+                any |= *l;
+            }
+            let block = &mut out[o * nv * inner..(o + 1) * nv * inner];
+            if !any {
+                block.fill(0.0);
+                continue;
+            }
+            for (iv, &vv) in v.iter().enumerate() {
+                let dst = &mut block[iv * inner..(iv + 1) * inner];
+                for (i, d) in dst.iter_mut().enumerate() {
+                    if !live[i] {
+                        *d = 0.0;
+                        continue;
+                    }
+                    let j = o * inner + i;
+                    let diff = amp_log(vv, self.a.get(j), self.b.get(j), half_c) - max;
+                    let e = super::exp_rel(diff);
+                    sum += e;
+                    weighted += e * diff;
+                    *d = e;
+                }
+            }
+        }
+        (sum, weighted)
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(super) fn shape_update(
     model: &dyn FlowModel,

@@ -5,8 +5,9 @@
 //! With `e(Ω) = exp(L(Ω) − max L)`, `S = Σ e` and `T = Σ e (L − max L)`, the posterior
 //! mass is `p = e / S` and its entropy `H = −Σ p ln p = ln S − T / S` (nats).
 
+use super::amplitude::amp_log;
 use super::grid::{stride, unravel_iter};
-use super::{GridFilter, LOG_FLOOR, exp_rel};
+use super::{Core, GridFilter, LOG_FLOOR, exp_rel};
 use crate::error::{Error, Result};
 
 // ---------------------------------------------------------------------------------------
@@ -52,19 +53,32 @@ impl GridFilter {
     pub fn summary_into(&self, scratch: &mut Vec<f64>, out: &mut PosteriorSummary) {
         scratch.resize(self.len, 0.0);
         let mass = &mut scratch[..];
-        self.raw_log_posterior_into(mass);
         let map_index = self.map_index();
         // One pass: e = exp(L − max), S = Σ e, T = Σ e (L − max); p = e / S and
-        // H = −Σ p ln p = ln S − T / S.
-        let max = mass.iter().copied().fold(LOG_FLOOR, f64::max);
-        let (mut sum, mut weighted) = (0.0, 0.0);
-        for l in mass.iter_mut() {
-            let d = *l - max;
-            let e = exp_rel(d);
-            sum += e;
-            weighted += e * d;
-            *l = e;
-        }
+        // H = −Σ p ln p = ln S − T / S. The amplitude path skips the rows far below the
+        // MAP (bit-identical: `AmpCore::exp_mass_into`).
+        let (sum, weighted) = match &self.core {
+            Core::Amplitude(c) => {
+                let v = &self.nodes[c.axis];
+                let iv = (map_index / c.inner) % v.len();
+                let j = (map_index / c.inner / v.len()) * c.inner + map_index % c.inner;
+                let max = amp_log(v[iv], c.a.get(j), c.b.get(j), c.half_c());
+                c.exp_mass_into(v, max, mass)
+            }
+            Core::Generic { .. } => {
+                self.raw_log_posterior_into(mass);
+                let max = mass.iter().copied().fold(LOG_FLOOR, f64::max);
+                let (mut sum, mut weighted) = (0.0, 0.0);
+                for l in mass.iter_mut() {
+                    let d = *l - max;
+                    let e = exp_rel(d);
+                    sum += e;
+                    weighted += e * d;
+                    *l = e;
+                }
+                (sum, weighted)
+            }
+        };
         let inv = 1.0 / sum;
         for p in mass.iter_mut() {
             *p *= inv;
