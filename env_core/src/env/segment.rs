@@ -13,6 +13,7 @@ use crate::error::{Error, Result};
 use crate::filter::GridFilter;
 use crate::flow::{AnyFlow, Vec2};
 use rand::{Rng, RngExt};
+use rand_distr::StandardNormal;
 
 /// A source of standard normal deviates.
 pub trait Noise {
@@ -27,13 +28,16 @@ impl Noise for crate::Rng {
     }
 }
 
-/// Normal deviate by the Box–Muller transform (two uniforms per draw; the second deviate is
-/// discarded so the stream position does not depend on parity).
+/// A standard normal deviate: `rand_distr`'s ziggurat [`StandardNormal`] (one `u64` from
+/// `rng` per deviate nearly always; `exp`/`ln` only in the rare wedge and tail cases), the
+/// same stream for the x and y components. Deterministic for a seeded `rng` (the ziggurat
+/// tables are constants; its rare `exp`/`ln` come from the pure-Rust `libm`).
+///
+/// (Until the Speed change this was Box–Muller with the second deviate discarded: two
+/// uniforms, `ln`, `sqrt` and `cos` per deviate; rollouts changed once then.)
 #[inline]
 pub fn standard_normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
-    let u1: f64 = 1.0 - rng.random::<f64>(); // (0, 1]
-    let u2: f64 = rng.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    rng.sample(StandardNormal)
 }
 
 /// Working memory of a segment, sized once for `N` vehicles (no allocation per step).
