@@ -32,6 +32,7 @@
 //! one seed (or none) per env. Autoresets continue each env's own stream, so env `i`
 //! reproduces a lone env seeded `s + i` bit for bit.
 
+use crate::config::Validate;
 use crate::env::{Env, EnvConfig, ResetOptions, StepInfo};
 use crate::error::{Error, Result};
 use rayon::prelude::*;
@@ -135,6 +136,11 @@ impl std::fmt::Debug for Batch {
     }
 }
 
+/// Whether env `k` of `envs` was built from a config equal to `cfg`.
+fn envs_cfg_eq(envs: &[Env], k: usize, cfg: &EnvConfig) -> bool {
+    envs[k].config() == cfg
+}
+
 impl Batch {
     /// A batch of one env per config, on a pool of `threads` threads (0: one per core).
     /// Every config is validated (errors are prefixed `envs[i]`); all must give the same
@@ -144,7 +150,8 @@ impl Batch {
             return Err(Error::config("num_envs", 0, "at least 1"));
         }
         let obs_dim = configs[0].obs_dim();
-        let mut envs = Vec::with_capacity(configs.len());
+        let mut envs: Vec<Env> = Vec::with_capacity(configs.len());
+        let mut validated: Vec<usize> = Vec::new();
         for (i, cfg) in configs.into_iter().enumerate() {
             if cfg.obs_dim() != obs_dim {
                 return Err(Error::config(
@@ -153,7 +160,14 @@ impl Batch {
                     format!("{} (the same N in every env of a batch)", (obs_dim - 13) / 4),
                 ));
             }
-            envs.push(Env::new(cfg).map_err(|e| e.in_env(i))?);
+            // Validate each distinct config once (a batch usually repeats one config): a
+            // config equal to an earlier one was validated with it.
+            let seen = validated.iter().any(|&k: &usize| envs_cfg_eq(&envs, k, &cfg));
+            if !seen {
+                cfg.validate().map_err(|e| e.in_env(i))?;
+                validated.push(i);
+            }
+            envs.push(Env::new_validated(cfg).map_err(|e| e.in_env(i))?);
         }
         if threads > MAX_THREADS {
             return Err(Error::config("threads", threads, format!("[0, {MAX_THREADS}] (0: one per core)")));

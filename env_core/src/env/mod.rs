@@ -162,6 +162,12 @@ impl Env {
     pub fn new(config: EnvConfig) -> Result<Self> {
         use crate::config::Validate;
         config.validate()?;
+        Self::new_validated(config)
+    }
+
+    /// [`Env::new`] for a config already validated (a [`Batch`](crate::batch::Batch)
+    /// validates each distinct config once).
+    pub(crate) fn new_validated(config: EnvConfig) -> Result<Self> {
         let mut rng = crate::Rng::from_rng(&mut rand::rng());
         let model = config.truth.model();
         let m = model.dim();

@@ -4,7 +4,7 @@
 use super::GridSpec;
 use crate::config::Validate;
 use crate::error::{Error, Result};
-use crate::flow::FlowModel;
+use crate::flow::{AmplitudeKernel, FlowModel};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
@@ -73,8 +73,19 @@ impl Validate for FilterConfig {
 impl FilterConfig {
     /// All checks for `model`: [`Validate::validate`], the grid against the model's
     /// parameters and domain, and the path (`amplitude` needs an amplitude parameter).
+    ///
+    /// A flow offering the Rankine kernel ([`AmplitudeKernel::Rankine`]) is the Rankine
+    /// vortex, whose domain is the box of its parameter specs: the per-axis checks cover
+    /// every node and the node-by-node check (~1.5 ms on 50³) is skipped, as in
+    /// [`GridFilter::new`](super::GridFilter::new).
     pub fn validate_for(&self, model: &dyn FlowModel) -> Result<()> {
-        self.validate_inner(model, false)
+        self.validate_inner(model, Self::box_domain(model))
+    }
+
+    /// Whether `model`'s domain is the box of its parameter specs (it offers the Rankine
+    /// kernel, whose contract says so).
+    pub(super) fn box_domain(model: &dyn FlowModel) -> bool {
+        matches!(model.amplitude_kernel(), Some(AmplitudeKernel::Rankine))
     }
 
     pub(super) fn validate_inner(&self, model: &dyn FlowModel, box_domain: bool) -> Result<()> {

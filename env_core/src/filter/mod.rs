@@ -87,7 +87,7 @@ pub use grid::{GridAxis, GridSpec, MAX_NODES, ravel, stride, unravel, unravel_it
 pub use summary::PosteriorSummary;
 
 use crate::error::{Error, Result};
-use crate::flow::{AmplitudeKernel, FlowModel, Vec2};
+use crate::flow::{FlowModel, Vec2};
 use amplitude::AmpCore;
 use grid::node_from_flat;
 use std::sync::Arc;
@@ -108,10 +108,18 @@ fn clamp_log(x: f64) -> f64 {
 }
 
 /// `exp(d)` for `d ≤ 0`, skipping the call where it is exactly 0 (`d < −746`; most of a
-/// sharp posterior), bit-identical to `f64::exp` otherwise.
+/// sharp posterior) or exactly 1 (`d = 0`), bit-identical to `f64::exp` otherwise.
 #[inline(always)]
 fn exp_rel(d: f64) -> f64 {
-    if d < -746.0 { 0.0 } else { d.exp() }
+    // `d == 0` (the MAP node; every node of a flat posterior, e.g. the prior at reset):
+    // exp(0) = 1 exactly, without the call.
+    if d < -746.0 {
+        0.0
+    } else if d == 0.0 {
+        1.0
+    } else {
+        d.exp()
+    }
 }
 
 /// Updates between two folds of a [`TwoLevel`] sum.
@@ -195,8 +203,7 @@ impl GridFilter {
     pub fn new<M: FlowModel + 'static>(model: M, config: &FilterConfig) -> Result<Self> {
         // A flow offering the Rankine kernel is the Rankine vortex, whose domain is the
         // box of its parameter specs: the per-axis checks then cover every node.
-        let box_domain = matches!(model.amplitude_kernel(), Some(AmplitudeKernel::Rankine));
-        config.validate_inner(&model, box_domain)?;
+        config.validate_inner(&model, FilterConfig::box_domain(&model))?;
         let path = config.resolve_path(&model)?;
         let shape = config.grid.shape();
         let nodes: Vec<Vec<f64>> = config.grid.axes.iter().map(GridAxis::nodes).collect();
