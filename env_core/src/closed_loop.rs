@@ -133,6 +133,12 @@ pub struct ClosedLoop<F: FlowModel> {
     stages: [Vec<VehicleState>; 4],
     probe: Vec<VehicleState>,
     scratch: Scratch,
+    /// The true flow at `states`, when [`ClosedLoop::measure_true_flow`] computed it since
+    /// the states or the truth last changed: the next step's first RK4 stage uses it
+    /// instead of evaluating the flow again (the same call on the same inputs, so
+    /// bit-identical).
+    truth_at_states: Vec<Vec2>,
+    truth_cached: bool,
 }
 
 impl<F: FlowModel> ClosedLoop<F> {
@@ -181,6 +187,8 @@ impl<F: FlowModel> ClosedLoop<F> {
             stages: [blank.clone(), blank.clone(), blank.clone(), blank.clone()],
             probe: blank,
             scratch: Scratch::new(n),
+            truth_at_states: vec![Vec2::zeros(); n],
+            truth_cached: false,
             states,
         })
     }
@@ -239,6 +247,7 @@ impl<F: FlowModel> ClosedLoop<F> {
     pub fn set_truth(&mut self, truth: &[f64]) -> Result<()> {
         self.model.validate(truth).map_err(|e| e.in_field("flow"))?;
         self.truth.copy_from_slice(truth);
+        self.truth_cached = false;
         Ok(())
     }
 
@@ -252,6 +261,7 @@ impl<F: FlowModel> ClosedLoop<F> {
             ));
         }
         self.states.copy_from_slice(states);
+        self.truth_cached = false;
         self.t0 = time;
         self.steps_since_reset = 0;
         Ok(())
@@ -291,6 +301,7 @@ impl<F: FlowModel> ClosedLoop<F> {
         for s in &mut self.states {
             s.theta = wrap_angle(s.theta);
         }
+        self.truth_cached = false;
         self.steps_since_reset += 1;
         self.counters.steps += 1;
         self.counters.saturated += self.scratch.saturated.iter().filter(|&&b| b).count() as u64;
@@ -302,7 +313,8 @@ impl<F: FlowModel> ClosedLoop<F> {
     fn eval_into(&mut self, stage: usize, at_probe: bool) {
         let Self { model, truth, estimate, control, dynamics, states, stages, probe, scratch, .. } = self;
         let at = if at_probe { &*probe } else { &*states };
-        closed_loop_field(model, truth, estimate, control, dynamics, at, scratch, &mut stages[stage]);
+        let cached = (!at_probe && self.truth_cached).then_some(&self.truth_at_states[..]);
+        closed_loop_field(model, truth, estimate, control, dynamics, at, cached, scratch, &mut stages[stage]);
     }
 
     /// Circle centres (26) of all vehicles at the current state, computed like the
@@ -333,6 +345,20 @@ impl<F: FlowModel> ClosedLoop<F> {
     pub fn true_flow_into(&self, out: &mut [f64]) {
         flow_at(&self.model, &self.truth, &self.states, out);
     }
+
+    /// [`ClosedLoop::true_flow_into`], also kept for the next [`ClosedLoop::step`], whose
+    /// first RK4 (or Euler) stage evaluates the true flow at the same states: the
+    /// measurement of the segment and the output of the gramian's runs then cost no flow
+    /// evaluation of their own. Bit-identical to `true_flow_into` followed by `step`.
+    pub fn measure_true_flow(&mut self, out: &mut [f64]) {
+        for (k, s) in self.states.iter().enumerate() {
+            let f = self.model.velocity(&self.truth, s.position());
+            self.truth_at_states[k] = f;
+            out[2 * k] = f.x;
+            out[2 * k + 1] = f.y;
+        }
+        self.truth_cached = true;
+    }
 }
 
 /// Writes the flow `f(r_k; Ω)` at every vehicle into `out` (2N numbers), eq. (22).
@@ -346,6 +372,7 @@ pub fn flow_at<F: FlowModel + ?Sized>(model: &F, omega: &[f64], states: &[Vehicl
 
 /// The closed-loop vector field of eq. (1) at `states` (steps 1-5 of the module docs),
 /// written into `out`; saturation and clip flags are OR-ed into the scratch flags.
+/// `truth_flow`, when given, is the true flow at `states` (computed by the same call).
 #[allow(clippy::too_many_arguments)]
 fn closed_loop_field<F: FlowModel>(
     model: &F,
@@ -354,6 +381,7 @@ fn closed_loop_field<F: FlowModel>(
     control: &FormationControl,
     dynamics: &DynamicsConfig,
     states: &[VehicleState],
+    truth_flow: Option<&[Vec2]>,
     scratch: &mut Scratch,
     out: &mut [VehicleState],
 ) {
@@ -381,7 +409,10 @@ fn closed_loop_field<F: FlowModel>(
         } else {
             u
         };
-        let f = model.velocity(truth, scratch.pos[k]);
+        let f = match truth_flow {
+            Some(flow) => flow[k],
+            None => model.velocity(truth, scratch.pos[k]),
+        };
         let h = scratch.heading[k];
         *o = VehicleState { x: h.x + f.x, y: h.y + f.y, theta: u };
     }

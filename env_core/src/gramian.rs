@@ -167,8 +167,9 @@ impl Validate for GramianConfig {
 /// One simulation of a [`PerturbedSystem`] under one parameter vector.
 pub trait SystemRun {
     /// Writes the current output `α(t)` into `out` (length
-    /// [`PerturbedSystem::output_dim`]). Must not allocate.
-    fn output_into(&self, out: &mut [f64]);
+    /// [`PerturbedSystem::output_dim`]). Must not allocate. `&mut`: a run may keep what it
+    /// computed for its next step (the closed loop reuses the flow at its vehicles).
+    fn output_into(&mut self, out: &mut [f64]);
     /// Advances the run by one step `dt`. Must not allocate.
     fn step(&mut self);
 }
@@ -391,7 +392,7 @@ pub fn empirical_gramian<S: PerturbedSystem>(system: &S, cfg: &GramianConfig) ->
         if t > 0 {
             runs.iter_mut().for_each(SystemRun::step);
         }
-        for (run, out) in runs.iter().zip(y.chunks_exact_mut(p)) {
+        for (run, out) in runs.iter_mut().zip(y.chunks_exact_mut(p)) {
             run.output_into(out);
         }
         let row = |slot: usize| &y[slot * p..(slot + 1) * p];
@@ -462,8 +463,8 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 impl<F: FlowModel + Clone> SystemRun for ClosedLoop<F> {
     /// Eq. (22): the true flow at every vehicle, `2N` numbers.
-    fn output_into(&self, out: &mut [f64]) {
-        self.true_flow_into(out);
+    fn output_into(&mut self, out: &mut [f64]) {
+        self.measure_true_flow(out);
     }
     fn step(&mut self) {
         ClosedLoop::step(self);

@@ -40,7 +40,7 @@ struct LinearRun {
 }
 
 impl SystemRun for LinearRun {
-    fn output_into(&self, out: &mut [f64]) {
+    fn output_into(&mut self, out: &mut [f64]) {
         for (r, o) in out.iter_mut().enumerate() {
             *o = (0..self.x.len()).map(|k| self.c[(r, k)] * self.x[k]).sum();
         }

@@ -101,7 +101,7 @@ pub fn fly_segment<N: Noise + ?Sized>(
 ) -> Result<()> {
     for step in 0..steps {
         sim.step();
-        sim.true_flow_into(&mut buf.measurements);
+        sim.measure_true_flow(&mut buf.measurements);
         for (k, s) in sim.states().iter().enumerate() {
             buf.positions[k] = s.position();
             let (ex, ey) = (noise.next_normal(), noise.next_normal());
