@@ -16,7 +16,7 @@ NEXTEST := $(shell $(CARGO) nextest --version >/dev/null 2>&1 && echo yes)
 # The test hook of env_core (Env::inject_fault) for the mid-segment failure tests.
 TEST_FEATURES := --features env_core/fault-injection
 
-.PHONY: fixtures bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
+.PHONY: bench-criterion fixtures bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-15s %s\n", $$1, $$2}'
@@ -78,7 +78,10 @@ bench-python: develop ## Steps/s through Python vs the Rust env alone, and make_
 bench-numpy: venv ## NumPy comparison of DESIGN.md: agreement checks, then Rust vs NumPy side by side (~25 s)
 	$(VPY) benches/numpy_reference.py
 
-bench: ## Criterion benchmarks of the workspace
+bench: develop ## Every speed target in one run: criterion, NumPy (agreement first), Python/make_vec, cost growth; one table + bench/results.json (~5 min)
+	$(VPY) benches/bench_all.py
+
+bench-criterion: ## All criterion benchmarks of the workspace
 	$(CARGO) bench --locked --workspace
 
 fig2: venv ## Fig. 2: out/fig2.{json,png}
