@@ -91,6 +91,8 @@ struct Scratch {
     /// `(cos θ, sin θ)` of every vehicle: computed once per evaluation, used by the estimated
     /// and the true velocity alike.
     heading: Vec<Vec2>,
+    /// The true flow at every vehicle.
+    truth: Vec<Vec2>,
     vel: Vec<Vec2>,
     centres: Vec<Vec2>,
     commands: Vec<f64>,
@@ -105,6 +107,7 @@ impl Scratch {
         Self {
             pos: vec![Vec2::zeros(); n],
             heading: vec![Vec2::zeros(); n],
+            truth: vec![Vec2::zeros(); n],
             vel: vec![Vec2::zeros(); n],
             centres: vec![Vec2::zeros(); n],
             commands: vec![0.0; n],
@@ -387,7 +390,13 @@ fn closed_loop_field<F: FlowModel>(
 ) {
     for (k, s) in states.iter().enumerate() {
         let r = s.position();
-        let mut est = model.sample(estimate, r);
+        // The truth's flow at r with the estimate's sample (shared work where the model
+        // allows, bit-identical), unless the step's first stage already has it.
+        let (mut est, f) = match truth_flow {
+            Some(flow) => (model.sample(estimate, r), flow[k]),
+            None => model.sample_and_velocity(estimate, truth, r),
+        };
+        scratch.truth[k] = f;
         scratch.clipped[k] |= clip_estimated_flow(&mut est, dynamics.max_estimated_flow);
         let heading = s.heading();
         // Eqs. (12)-(13) with the estimated flow (`inertial_velocity`, sharing `heading`).
@@ -409,10 +418,7 @@ fn closed_loop_field<F: FlowModel>(
         } else {
             u
         };
-        let f = match truth_flow {
-            Some(flow) => flow[k],
-            None => model.velocity(truth, scratch.pos[k]),
-        };
+        let f = scratch.truth[k];
         let h = scratch.heading[k];
         *o = VehicleState { x: h.x + f.x, y: h.y + f.y, theta: u };
     }

@@ -115,6 +115,14 @@ pub trait FlowModel: Send + Sync + Debug {
     /// Flow velocity and spatial Jacobian `∂f/∂r` at `r`.
     fn sample(&self, omega: &[f64], r: Vec2) -> FlowSample;
 
+    /// `(self.sample(a, r), self.velocity(b, r))`: the closed loop's per-vehicle pair (the
+    /// controller's estimate `a`, the truth `b`, at the same point). A model may share work
+    /// between the two, bit-identically to the separate calls (the default makes them).
+    #[inline]
+    fn sample_and_velocity(&self, a: &[f64], b: &[f64], r: Vec2) -> (FlowSample, Vec2) {
+        (self.sample(a, r), self.velocity(b, r))
+    }
+
     /// Supremum of `|f(r; Ω)|` over the plane. The moderate-flow model (Section II-A)
     /// needs it strictly below the vehicle's unit speed.
     fn max_speed(&self, omega: &[f64]) -> f64;
@@ -287,6 +295,42 @@ impl FlowModel for RankineVortex {
         }
     }
 
+    /// When `a` and `b` share `r_max` and `μ` (the estimate on the truth's node; the
+    /// gramian's `v_max ± ε` runs) the profile `(ρ / r_max)^(−μ)` is one `powf` for both;
+    /// the results are those of the separate calls, bit for bit (same operations on the
+    /// same values).
+    #[inline]
+    fn sample_and_velocity(&self, a: &[f64], b: &[f64], r: Vec2) -> (FlowSample, Vec2) {
+        if a[0] != b[0] || a[2] != b[2] {
+            return (self.sample(a, r), self.velocity(b, r));
+        }
+        let (r_max, mu) = (a[0], a[2]);
+        let rad2 = r.x * r.x + r.y * r.y;
+        let (x, y) = (r.x, r.y);
+        if rad2 <= r_max * r_max {
+            let (ka, kb) = (a[1] / r_max, b[1] / r_max);
+            let sample =
+                FlowSample { velocity: Vec2::new(-ka * y, ka * x), jacobian: Mat2::new(0.0, -ka, ka, 0.0) };
+            (sample, Vec2::new(-kb * y, kb * x))
+        } else {
+            let rad = rad2.sqrt();
+            let p = (rad / r_max).powf(-mu);
+            let ka = a[1] * p / rad;
+            let kb = b[1] * p / rad;
+            let k = (mu + 1.0) / rad2;
+            let sample = FlowSample {
+                velocity: Vec2::new(-ka * y, ka * x),
+                jacobian: Mat2::new(
+                    ka * k * x * y,
+                    ka * (k * y * y - 1.0),
+                    ka * (1.0 - k * x * x),
+                    -ka * k * x * y,
+                ),
+            };
+            (sample, Vec2::new(-kb * y, kb * x))
+        }
+    }
+
     /// `v_max`, reached on the circle `‖r‖ = r_max` (for `μ ≥ 0`).
     fn max_speed(&self, omega: &[f64]) -> f64 {
         omega[1]
@@ -345,6 +389,10 @@ impl FlowModel for AnyFlow {
     #[inline]
     fn sample(&self, omega: &[f64], r: Vec2) -> FlowSample {
         dispatch!(self, m => m.sample(omega, r))
+    }
+    #[inline]
+    fn sample_and_velocity(&self, a: &[f64], b: &[f64], r: Vec2) -> (FlowSample, Vec2) {
+        dispatch!(self, m => m.sample_and_velocity(a, b, r))
     }
     fn max_speed(&self, omega: &[f64]) -> f64 {
         dispatch!(self, m => m.max_speed(omega))
@@ -464,6 +512,38 @@ mod tests {
         }
         assert_eq!(Still.amplitude_kernel(), None);
         assert_eq!(Still.amplitude_index(), None);
+    }
+
+    #[test]
+    fn sample_and_velocity_is_bit_identical_to_the_separate_calls() {
+        let pairs: [([f64; 3], [f64; 3]); 4] = [
+            ([30.0, 0.5, 0.8], [30.0, 0.5, 0.8]),
+            ([30.0, 0.5, 0.8], [30.0, 0.6, 0.8]),
+            ([30.0, 0.5, 0.8], [36.0, 0.5, 0.8]),
+            ([30.0, 0.5, 0.8], [30.0, 0.5, 0.96]),
+        ];
+        for (a, b) in pairs {
+            for &(x, y) in &[(0.0, 0.0), (3.0, -4.0), (21.2, 21.2), (30.0, 0.0), (-50.0, 70.0), (1e-3, 90.0)]
+            {
+                let r = Vec2::new(x, y);
+                for m in [AnyFlow::Rankine(RankineVortex)] {
+                    let (s, v) = m.sample_and_velocity(&a, &b, r);
+                    let (s0, v0) = (m.sample(&a, r), m.velocity(&b, r));
+                    let bits = |z: &[f64]| z.iter().map(|q| q.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(
+                        bits(s.velocity.as_slice()),
+                        bits(s0.velocity.as_slice()),
+                        "{a:?} {b:?} {r:?}"
+                    );
+                    assert_eq!(
+                        bits(s.jacobian.as_slice()),
+                        bits(s0.jacobian.as_slice()),
+                        "{a:?} {b:?} {r:?}"
+                    );
+                    assert_eq!(bits(v.as_slice()), bits(v0.as_slice()), "{a:?} {b:?} {r:?}");
+                }
+            }
+        }
     }
 
     #[test]
