@@ -92,8 +92,12 @@ impl GridFilter {
             let marg = &mut out.marginals[d];
             marg.clear();
             marg.resize(n, 0.0);
-            for (k, chunk) in mass.chunks_exact(inner).enumerate() {
-                marg[k % n] += chunk.iter().sum::<f64>();
+            // Bin i of axis d sums the chunks k ≡ i (mod n) in increasing k, as
+            // `marg[k % n] += Σ chunk_k` does, without a division per chunk.
+            for block in mass.chunks_exact(n * inner) {
+                for (mi, chunk) in marg.iter_mut().zip(block.chunks_exact(inner)) {
+                    *mi += chunk.iter().sum::<f64>();
+                }
             }
         }
         out.mean.resize(m, 0.0);
