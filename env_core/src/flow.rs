@@ -526,22 +526,13 @@ mod tests {
             for &(x, y) in &[(0.0, 0.0), (3.0, -4.0), (21.2, 21.2), (30.0, 0.0), (-50.0, 70.0), (1e-3, 90.0)]
             {
                 let r = Vec2::new(x, y);
-                for m in [AnyFlow::Rankine(RankineVortex)] {
-                    let (s, v) = m.sample_and_velocity(&a, &b, r);
-                    let (s0, v0) = (m.sample(&a, r), m.velocity(&b, r));
-                    let bits = |z: &[f64]| z.iter().map(|q| q.to_bits()).collect::<Vec<_>>();
-                    assert_eq!(
-                        bits(s.velocity.as_slice()),
-                        bits(s0.velocity.as_slice()),
-                        "{a:?} {b:?} {r:?}"
-                    );
-                    assert_eq!(
-                        bits(s.jacobian.as_slice()),
-                        bits(s0.jacobian.as_slice()),
-                        "{a:?} {b:?} {r:?}"
-                    );
-                    assert_eq!(bits(v.as_slice()), bits(v0.as_slice()), "{a:?} {b:?} {r:?}");
-                }
+                let m = AnyFlow::Rankine(RankineVortex);
+                let (s, v) = m.sample_and_velocity(&a, &b, r);
+                let (s0, v0) = (m.sample(&a, r), m.velocity(&b, r));
+                let bits = |z: &[f64]| z.iter().map(|q| q.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(s.velocity.as_slice()), bits(s0.velocity.as_slice()), "{a:?} {b:?} {r:?}");
+                assert_eq!(bits(s.jacobian.as_slice()), bits(s0.jacobian.as_slice()), "{a:?} {b:?} {r:?}");
+                assert_eq!(bits(v.as_slice()), bits(v0.as_slice()), "{a:?} {b:?} {r:?}");
             }
         }
     }
