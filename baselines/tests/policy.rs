@@ -126,31 +126,42 @@ fn short_segments_with_held_actions_fly_the_same_mission() {
 }
 
 #[test]
-fn hysteresis_zero_is_the_planner_and_a_huge_margin_holds_the_first_formation() {
+fn hysteresis_zero_is_the_planner_and_a_huge_margin_leaves_only_singular_formations() {
     use baselines::{HysteresisPlanner, ObservabilityPlanner};
-    let cfg = EnvConfig { t_opt: 10.0, t_final: 50.0, ..EnvConfig::paper() };
+    let cfg = EnvConfig { t_opt: 10.0, t_final: 80.0, ..EnvConfig::paper() };
+    // Per decision: the action, and whether the previous action's formation was singular
+    // (ξ = ∞) in this decision's sweep.
     let run = |policy: &mut dyn Policy| {
         let mut env = Env::new(cfg.clone()).unwrap();
         let mut obs = vec![0.0; env.obs_dim()];
         env.reset(Some(5), &mut obs).unwrap();
         policy.reset(Some(5));
-        let mut actions = vec![];
-        let mut plans = vec![];
-        for _ in 0..5 {
+        let mut out: Vec<([f64; 2], bool)> = vec![];
+        for _ in 0..8 {
             let a = policy.act(&obs, &env.agent_view()).unwrap();
-            plans.push(policy.last_plan().unwrap().action);
-            actions.push(a);
+            let plan = policy.last_plan().unwrap();
+            let prev_singular = out.last().is_some_and(|(p, _)| {
+                let ((rho, radius), _) = env.action_to_formation(p);
+                plan.candidates
+                    .iter()
+                    .find(|c| (c.rho - rho).abs() < 1e-4 && (c.radius - radius).abs() < 1e-4)
+                    .is_some_and(|c| !c.metrics.xi.is_finite())
+            });
+            out.push((a, prev_singular));
             env.step(&a, &mut obs).unwrap();
         }
-        (actions, plans)
+        out
     };
-    let (planner, _) = run(&mut ObservabilityPlanner::paper());
-    let (zero, _) = run(&mut HysteresisPlanner::new(ObservabilityPlanner::paper(), 0.0).unwrap());
+    let planner = run(&mut ObservabilityPlanner::paper());
+    let zero = run(&mut HysteresisPlanner::new(ObservabilityPlanner::paper(), 0.0).unwrap());
     assert_eq!(zero, planner);
-    let (held, plans) = run(&mut HysteresisPlanner::new(ObservabilityPlanner::paper(), 1e6).unwrap());
-    assert!(held.iter().all(|a| *a == held[0]), "{held:?}");
-    // ... while the plans underneath moved (else the test shows nothing).
-    assert!(plans.iter().any(|p| *p != plans[0]), "{plans:?}");
+    let held = run(&mut HysteresisPlanner::new(ObservabilityPlanner::paper(), 1e6).unwrap());
+    for w in held.windows(2) {
+        // A move happens only away from a formation that turned singular.
+        assert!(w[0].0 == w[1].0 || w[1].1, "{held:?}");
+    }
+    let moves = |a: &[([f64; 2], bool)]| a.windows(2).filter(|w| w[0].0 != w[1].0).count();
+    assert!(moves(&held) < moves(&planner), "held {held:?}, planner {planner:?}");
     assert_eq!(parse_policy("hysteresis:0.5").unwrap().name(), "hysteresis:0.5");
     assert!(parse_policy("hysteresis:-1").is_err());
 }
