@@ -65,6 +65,11 @@ impl TruthConfig {
         TruthConfig::RandomRankine { r_max: [15.0, 50.0], v_max: [0.2, 0.8], mu: [0.2, 1.0] }
     }
 
+    /// The `hard` scenario's box (DRAFT).
+    pub fn hard() -> Self {
+        TruthConfig::RandomRankine { r_max: [10.0, 80.0], v_max: [0.1, 0.8], mu: [0.2, 1.0] }
+    }
+
     /// The flow model of the truth (its family).
     pub fn model(&self) -> AnyFlow {
         match self {
@@ -197,12 +202,25 @@ impl EnvConfig {
         Self { truth: TruthConfig::random(), ..Self::paper() }
     }
 
-    /// A named scenario: `"paper"` or `"random"`.
+    /// The `hard` scenario (DRAFT).
+    pub fn hard() -> Self {
+        Self {
+            n_vehicles: 3,
+            t_final: 200.0,
+            filter: FilterConfig { sigma: [0.3, 0.3], ..FilterConfig::default() },
+            truth: TruthConfig::hard(),
+            start: StartConfig::Cluster { centre: [0.0, 100.0], spread: 10.0 },
+            ..Self::paper()
+        }
+    }
+
+    /// A named scenario: `"paper"`, `"random"` or `"hard"`.
     pub fn named(name: &str) -> Result<Self> {
         match name {
             "paper" => Ok(Self::paper()),
             "random" => Ok(Self::random()),
-            other => Err(Error::config("scenario", other, "`paper` or `random`")),
+            "hard" => Ok(Self::hard()),
+            other => Err(Error::config("scenario", other, "`paper`, `random` or `hard`")),
         }
     }
 
