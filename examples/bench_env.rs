@@ -32,7 +32,7 @@ use std::time::{Duration, Instant};
 #[derive(Parser, Debug)]
 #[command(about = "Steps per second of one Env or a Batch of K envs; prints one JSON line")]
 struct Args {
-    /// Scenario: `paper` or `random`.
+    /// Scenario: `paper`, `random` or `hard`.
     #[arg(long, default_value = "paper")]
     scenario: String,
     /// Config overrides as a JSON object, e.g. `{"t_opt": 0.1}`.

@@ -65,7 +65,10 @@ impl TruthConfig {
         TruthConfig::RandomRankine { r_max: [15.0, 50.0], v_max: [0.2, 0.8], mu: [0.2, 1.0] }
     }
 
-    /// The `hard` scenario's box (DRAFT).
+    /// The `hard` scenario's box: `r_max ∈ [10, 80]`, `v_max ∈ [0.2, 0.8]`, `μ ∈ [0.2, 1]`:
+    /// wider in `r_max` than [`TruthConfig::random`] (the best centre distance moves with
+    /// `r_max`), inside the prior grid and away from its edges; `r_max ≤ 80` keeps the
+    /// `hard` start (distance ≥ 90) outside the core.
     pub fn hard() -> Self {
         TruthConfig::RandomRankine { r_max: [10.0, 80.0], v_max: [0.1, 0.8], mu: [0.2, 1.0] }
     }
@@ -121,8 +124,8 @@ impl Default for ActionBounds {
     }
 }
 
-/// Configuration of one environment. [`EnvConfig::paper`] and [`EnvConfig::random`] are the
-/// two named scenarios; every field can be changed from them.
+/// Configuration of one environment. [`EnvConfig::paper`], [`EnvConfig::random`] and
+/// [`EnvConfig::hard`] are the named scenarios; every field can be changed from them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EnvConfig {
@@ -202,14 +205,26 @@ impl EnvConfig {
         Self { truth: TruthConfig::random(), ..Self::paper() }
     }
 
-    /// The `hard` scenario (DRAFT).
+    /// The `hard` scenario, meant to make the formation matter (the study
+    /// `examples/scenario_study.rs` measures how much). As [`EnvConfig::paper`] except:
+    ///
+    /// | knob | value | reason |
+    /// |---|---|---|
+    /// | truth | drawn per episode from [`TruthConfig::hard`]: `r_max ∈ [10, 80]`, `v_max ∈ [0.2, 0.8]`, `μ ∈ [0.2, 1]` | a wide `r_max` range moves the informative radii (the core edge) from episode to episode, so no single circle sits on them for every truth |
+    /// | `n_vehicles` | 3 | fewer vehicles sample fewer radii at a time, so where the circle is matters more (N = 5 in the paper) |
+    /// | `filter.sigma` | `[0.3, 0.3]` (also the noise added) | three times the default 0.1: one pass through the core edge on the way in no longer pins `Ω`, the vehicles must loiter at informative radii |
+    /// | `start` | cluster of radius 10 about `(0, 100)` | outside the largest `r_max` (80) by ≥ 10, as the paper starts outside `r_max` |
+    /// | `action.radius` | `[5, 10]` | the paper's planner flies `R = 10`; with `R ≤ 10` a circle spans at most 20 in radius, so it cannot straddle every `r_max` of the box at once and `ρ` must track `r_max` (with `R` up to 40 a wide circle was a near-universal answer in the study) |
+    ///
+    /// `T_opt = 50`, `T_final = 400` (8 decisions), the grid (50³), the controller and the
+    /// action's `ρ ∈ [0, 80]` are the paper's.
     pub fn hard() -> Self {
         Self {
             n_vehicles: 3,
-            t_final: 200.0,
             filter: FilterConfig { sigma: [0.3, 0.3], ..FilterConfig::default() },
             truth: TruthConfig::hard(),
             start: StartConfig::Cluster { centre: [0.0, 100.0], spread: 10.0 },
+            action: ActionBounds { rho: [0.0, 80.0], radius: [5.0, 10.0] },
             ..Self::paper()
         }
     }
