@@ -4,7 +4,7 @@
 //!
 //! ```text
 //! cargo run --release --locked -q -p env_core --example bench_env -- \
-//!     [--scenario paper|random] [--overrides JSON] [--steps N] [--warmup W] [--repeats R] \
+//!     [--scenario paper|random|hard] [--overrides JSON] [--steps N] [--warmup W] [--repeats R] \
 //!     [--batch K --threads T] [--seed S] [--action A0,A1]
 //! ```
 //!

@@ -15,7 +15,7 @@
 //!
 //! ```text
 //! cargo run --release -p baselines --example rollout -- \
-//!     [--scenario paper|random] [--policy planner|fixed:RHO,R|random[:SEED]] \
+//!     [--scenario paper|random|hard] [--policy planner|fixed:RHO,R|random[:SEED]] \
 //!     [--seeds 0,1,2 | --seeds 0..5] [--episodes E] \
 //!     [--reward estimate_error|unobservability|information_gain] [--name NAME] [--out PATH]
 //! ```
@@ -35,7 +35,7 @@ use std::process::ExitCode;
 #[derive(Parser, Debug)]
 #[command(about = "Runs episodes of a scenario under a policy; one JSON line per decision")]
 struct Args {
-    /// Scenario: `paper` (Section IV) or `random` (truth drawn per episode).
+    /// Scenario: `paper` (Section IV), `random` (truth drawn per episode) or `hard`.
     #[arg(long, default_value = "paper")]
     scenario: String,
     /// Policy: `planner`, `planner:METRIC`, `fixed:RHO,R` (lengths) or `random[:SEED]`.
