@@ -330,3 +330,28 @@ fn tiny_values_print_compactly_in_errors() {
     let msg = Env::new(cfg).unwrap_err().to_string();
     assert!(msg.contains("1e-200") && msg.len() < 200, "{msg}");
 }
+
+#[test]
+fn named_scenarios_build_and_hard_draws_inside_its_box_outside_the_start() {
+    for name in ["paper", "random", "hard"] {
+        Env::new(EnvConfig::named(name).unwrap()).unwrap();
+    }
+    let err = EnvConfig::named("easy").unwrap_err().to_string();
+    assert!(err.contains("`paper`, `random` or `hard`"), "{err}");
+    let hard = EnvConfig::named("hard").unwrap();
+    assert_eq!(hard, EnvConfig::hard());
+    assert_eq!((hard.n_vehicles, hard.filter.sigma, hard.action.radius), (3, [0.3, 0.3], [5.0, 10.0]));
+    let mut env = Env::new(hard).unwrap();
+    let mut obs = vec![0.0; env.obs_dim()];
+    for seed in 0..20 {
+        env.reset(Some(seed), &mut obs).unwrap();
+        let t = env.info().truth.clone();
+        assert!(
+            (10.0..=80.0).contains(&t[0]) && (0.1..=0.8).contains(&t[1]) && (0.2..=1.0).contains(&t[2]),
+            "seed {seed}: {t:?}"
+        );
+        for s in env.closed_loop().states() {
+            assert!(s.x.hypot(s.y) > t[0], "seed {seed}: a vehicle starts inside r_max");
+        }
+    }
+}

@@ -65,10 +65,12 @@ impl TruthConfig {
         TruthConfig::RandomRankine { r_max: [15.0, 50.0], v_max: [0.2, 0.8], mu: [0.2, 1.0] }
     }
 
-    /// The `hard` scenario's box: `r_max ∈ [10, 80]`, `v_max ∈ [0.2, 0.8]`, `μ ∈ [0.2, 1]`:
-    /// wider in `r_max` than [`TruthConfig::random`] (the best centre distance moves with
-    /// `r_max`), inside the prior grid and away from its edges; `r_max ≤ 80` keeps the
-    /// `hard` start (distance ≥ 90) outside the core.
+    /// The `hard` scenario's box: `r_max ∈ [10, 80]`, `v_max ∈ [0.1, 0.8]`, `μ ∈ [0.2, 1]`:
+    /// wider than [`TruthConfig::random`] in `r_max` (the best centre distance moves with
+    /// `r_max`) and down to weak vortices (`v_max = 0.1`, a signal of the order of the
+    /// `hard` noise σ = 0.3 per axis: where to sample matters most when the flow is weak);
+    /// inside the prior grid and away from its edges; `r_max ≤ 80` keeps the `hard` start
+    /// (distance ≥ 90) outside the core.
     pub fn hard() -> Self {
         TruthConfig::RandomRankine { r_max: [10.0, 80.0], v_max: [0.1, 0.8], mu: [0.2, 1.0] }
     }
@@ -210,7 +212,7 @@ impl EnvConfig {
     ///
     /// | knob | value | reason |
     /// |---|---|---|
-    /// | truth | drawn per episode from [`TruthConfig::hard`]: `r_max ∈ [10, 80]`, `v_max ∈ [0.2, 0.8]`, `μ ∈ [0.2, 1]` | a wide `r_max` range moves the informative radii (the core edge) from episode to episode, so no single circle sits on them for every truth |
+    /// | truth | drawn per episode from [`TruthConfig::hard`]: `r_max ∈ [10, 80]`, `v_max ∈ [0.1, 0.8]`, `μ ∈ [0.2, 1]` | a wide `r_max` range moves the informative radii (the core edge) from episode to episode, so no single circle sits on them for every truth; weak vortices (`v_max` down to 0.1) make the signal comparable to the noise |
     /// | `n_vehicles` | 3 | fewer vehicles sample fewer radii at a time, so where the circle is matters more (N = 5 in the paper) |
     /// | `filter.sigma` | `[0.3, 0.3]` (also the noise added) | three times the default 0.1: one pass through the core edge on the way in no longer pins `Ω`, the vehicles must loiter at informative radii |
     /// | `start` | cluster of radius 10 about `(0, 100)` | outside the largest `r_max` (80) by ≥ 10, as the paper starts outside `r_max` |
