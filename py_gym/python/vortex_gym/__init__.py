@@ -5,7 +5,8 @@ A fast Rust core (``vortex_gym._core``) simulates the paper of DeVries, Majumdar
 formation control and the empirical observability gramian. This package exposes it as
 
 - :class:`VortexSamplingEnv`, registered as ``vortex_gym/VortexSampling-v0`` (random truth)
-  and ``vortex_gym/VortexSamplingPaper-v0`` (the paper's Section IV mission);
+  ``vortex_gym/VortexSamplingPaper-v0`` (the paper's Section IV mission) and
+  ``vortex_gym/VortexSamplingHard-v0`` (the hard benchmark scenario);
 - :class:`VortexVectorEnv`, the native vector env behind
   ``gymnasium.make_vec(id, n, vectorization_mode="vector_entry_point")``;
 - ``vortex_gym.sb3.VortexVecEnv``, a stable-baselines3 ``VecEnv``;
@@ -51,9 +52,9 @@ __all__ = [
 ]
 
 #: The registered environment ids.
-ENV_IDS = ("vortex_gym/VortexSampling-v0", "vortex_gym/VortexSamplingPaper-v0")
+ENV_IDS = ("vortex_gym/VortexSampling-v0", "vortex_gym/VortexSamplingPaper-v0", "vortex_gym/VortexSamplingHard-v0")
 
-for _id, _scenario in zip(ENV_IDS, ("random", "paper")):
+for _id, _scenario in zip(ENV_IDS, ("random", "paper", "hard")):
     if _id not in registry:
         register(
             id=_id,

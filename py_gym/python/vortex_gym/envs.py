@@ -209,7 +209,9 @@ class VortexSamplingEnv(gym.Env):
     Vehicles clustered (radius 10) about ``(0, 70)``, outside ``r_max``, headings uniform;
     uniform prior; the initial estimate is a grid node drawn at random. ``paper``: truth
     ``Ω = (30, 0.5, 0.8)``; ``random``: truth drawn per episode from
-    ``r_max ∈ [15, 50]``, ``v_max ∈ [0.2, 0.8]``, ``μ ∈ [0.2, 1]``.
+    ``r_max ∈ [15, 50]``, ``v_max ∈ [0.2, 0.8]``, ``μ ∈ [0.2, 1]``; ``hard``: truth drawn
+    from ``r_max ∈ [10, 80]``, ``v_max ∈ [0.1, 0.8]``, ``μ ∈ [0.2, 1]``, ``N = 3`` vehicles,
+    ``σ = 0.3``, the cluster about ``(0, 100)``, ``R ∈ [5, 10]``.
 
     ## Reset Options
     ``reset(seed=..., options={...})`` takes ``truth`` (``[r_max, v_max, μ]``: evaluate on a
@@ -225,8 +227,9 @@ class VortexSamplingEnv(gym.Env):
     ``truncated`` only from wrappers (none is registered by default).
 
     ## Arguments
-    ``gymnasium.make("vortex_gym/VortexSampling-v0", **kwargs)`` (random truth) or
-    ``"vortex_gym/VortexSamplingPaper-v0"`` (the paper's truth). Keyword arguments:
+    ``gymnasium.make("vortex_gym/VortexSampling-v0", **kwargs)`` (random truth),
+    ``"vortex_gym/VortexSamplingPaper-v0"`` (the paper's truth) or
+    ``"vortex_gym/VortexSamplingHard-v0"`` (the hard benchmark scenario). Keyword arguments:
 
     - ``render_mode``: ``None`` or ``"rgb_array"`` (the paper's Fig. 7/8 four panels);
     - ``config``: path of a TOML/JSON config file (replaces the scenario);
