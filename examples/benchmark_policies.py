@@ -4,9 +4,11 @@
         [--models models] [--policies planner,hysteresis:1,...] [--out out/benchmark.json]
 
 Policies (``--policies``, comma-separated): ``planner`` (the paper's Table 1, ρ ∈ {0, 2, …, 80},
-R = 10), ``planner_rho_R`` (the planner over ρ × R ∈ {5, 10, 20, 40}), ``hysteresis:M`` (the
+R = 10), ``planner_rho_R`` (the planner over ρ × R ∈ {5, 10, 20, 40} and the radius bounds,
+within the bounds), ``hysteresis:M`` (the
 planner that leaves its formation only for an optimum ``M`` decades of ξ better),
-``fixed:RHO,R``, ``random:SEED``, and every trained agent under ``--models`` (a folder with
+``fixed:RHO,R``, ``fixed_best`` (the scenario's best single fixed formation found by
+``examples/scenario_study.rs`` on seeds 0..50), ``random:SEED``, and every trained agent under ``--models`` (a folder with
 ``run.json`` and ``model.zip``, see ``vortex_gym.train``) whose scenario matches — or all of
 them with ``--agents-everywhere`` (how a policy trained on one scenario does on the others).
 
@@ -58,7 +60,10 @@ from vortex_gym.baselines import FixedPolicy, HysteresisPlanner, ObservabilityPl
 IDS = {"paper": "vortex_gym/VortexSamplingPaper-v0", "random": "vortex_gym/VortexSampling-v0"}
 if "vortex_gym/VortexSamplingHard-v0" in vortex_gym.ENV_IDS:
     IDS["hard"] = "vortex_gym/VortexSamplingHard-v0"
-DEFAULT_POLICIES = "planner,hysteresis:1,planner_rho_R,fixed:0,10,fixed:30,10,fixed:60,10,fixed:80,40,random:0"
+DEFAULT_POLICIES = "planner,hysteresis:1,planner_rho_R,fixed_best,fixed:0,10,fixed:40,10,fixed:80,10,random:0"
+#: The best single fixed formation (ρ, R) of each scenario by mission-mean error, chosen by
+#: the scenario study (examples/scenario_study.rs, seeds 0..50 — disjoint from the seeds here).
+BEST_FIXED = {"paper": (40.0, 40.0), "random": (50.0, 40.0), "hard": (40.0, 10.0)}
 TOL = 1e-9
 BAR = 0.05
 
@@ -74,11 +79,15 @@ def split_policies(text: str) -> list[str]:
     return out
 
 
-def make_policy(spec: str, venv: Any) -> Any:
+def make_policy(spec: str, venv: Any, scenario: str) -> Any:
+    if spec == "fixed_best":
+        return FixedPolicy(venv, *BEST_FIXED[scenario])
     if spec == "planner":
         return ObservabilityPlanner(venv)
     if spec == "planner_rho_R":
-        return ObservabilityPlanner(venv, radius=[5.0, 10.0, 20.0, 40.0])
+        lo, hi = venv.config["action"]["radius"]
+        radii = sorted({r for r in (lo, 5.0, 10.0, 20.0, 40.0, hi) if lo <= r <= hi})
+        return ObservabilityPlanner(venv, radius=radii)
     kind, _, arg = spec.partition(":")
     if kind == "hysteresis":
         return PerEnv(venv, lambda: HysteresisPlanner(venv, float(arg or 1.0)))
@@ -109,12 +118,13 @@ class PerEnv:
         return np.stack(rows), None
 
 
-def run_policy(env_id: str, spec: str, seeds: list[int], env_kwargs: dict[str, Any]) -> dict[str, Any]:
+def run_policy(scenario: str, spec: str, seeds: list[int], env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    env_id = IDS[scenario]
     venv = gym.make_vec(
         env_id, len(seeds), vectorization_mode="vector_entry_point", autoreset_mode=AutoresetMode.DISABLED,
         compute_xi_true=True, **env_kwargs,
     )  # fmt: skip
-    policy = make_policy(spec, venv)
+    policy = make_policy(spec, venv, scenario)
     obs, info = venv.reset(seed=seeds)
     errors, xis, times = [info["estimate_error"].copy()], [], [info["time"].copy()]
     state, start = None, np.ones(len(seeds), dtype=bool)
@@ -283,7 +293,9 @@ def main(argv: list[str] | None = None) -> int:
         for spec in specs:
             t0 = time.perf_counter()
             name = spec if not spec.startswith("agent:") else "agent:" + Path(spec[6:]).name
-            res[name] = run_policy(IDS[scenario], spec, seeds, env_kwargs)
+            if spec == "fixed_best":
+                name = "fixed_best:{:g},{:g}".format(*BEST_FIXED[scenario])
+            res[name] = run_policy(scenario, spec, seeds, env_kwargs)
             print(f"[{scenario}] {name}: mission-mean error {np.mean(res[name]['mean_error']):.4f} "
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)  # fmt: skip
         results[scenario] = res

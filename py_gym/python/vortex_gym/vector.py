@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from typing import Any, Sequence
 
 import gymnasium as gym
@@ -217,6 +218,11 @@ class VortexVectorEnv(gym.vector.VectorEnv):
 
     def _out(self, arr: np.ndarray) -> np.ndarray:
         return arr.copy() if self.copy else arr
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """The full, validated configuration of every env, as a dict."""
+        return json.loads(self._buf.config_json)
 
     def close_extras(self, **kwargs: Any) -> None:
         pass
