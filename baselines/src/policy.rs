@@ -163,7 +163,11 @@ impl Policy for HysteresisPlanner {
             None => false,
             Some((h, _)) => {
                 let (xh, xb) = (h.metrics.xi, best.metrics.xi);
-                let better = if xh.is_finite() { xb.is_finite() && xh.log10() - xb.log10() >= self.margin } else { xb.is_finite() };
+                let better = if xh.is_finite() {
+                    xb.is_finite() && xh.log10() - xb.log10() >= self.margin
+                } else {
+                    xb.is_finite()
+                };
                 !better && !plan.fallback
             }
         };
@@ -181,7 +185,8 @@ impl Policy for HysteresisPlanner {
 
 /// | `random` or `random:SEED` | [`RandomPolicy`] (seed 0 by default) |
 pub fn parse_policy(spec: &str) -> Result<Box<dyn Policy>> {
-    let allowed = "`planner`, `planner:METRIC`, `hysteresis:MARGIN`, `fixed:RHO,R`, `random` or `random:SEED`";
+    let allowed =
+        "`planner`, `planner:METRIC`, `hysteresis:MARGIN`, `fixed:RHO,R`, `random` or `random:SEED`";
     let bad = || Error::config("policy", spec, allowed);
     let (kind, arg) = match spec.split_once(':') {
         Some((k, a)) => (k, Some(a)),
