@@ -1,0 +1,429 @@
+//! The Rust client: a [`Connection`] to one server and [`RemoteBatch`]es on it.
+//!
+//! Every request has a deadline ([`ClientOptions::timeout`]): a server that does not answer
+//! in time is a [`ClientError::Timeout`], one that is gone (no queryable answers, or its
+//! liveliness token vanished) a [`ClientError::NoReply`] / [`ClientError::ServerLost`]. A
+//! call never blocks longer than its timeout (plus a small grace).
+//!
+//! The connection declares the client's liveliness token `vortex/<ns>/clients/<id>`: the
+//! server frees this client's envs when the token vanishes (the connection is dropped, the
+//! process dies or the link is lost).
+
+use crate::protocol::{self as p, ErrorKind};
+use env_core::batch::AutoReset;
+use env_core::env::StepInfo;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::sample::SampleKind;
+
+/// Errors of the client.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ClientError {
+    /// The server answered with an error reply.
+    #[error("server error ({kind}) on `{op}`: {cause} (remedy: {remedy})", kind = kind.name())]
+    Remote {
+        /// The operation.
+        op: String,
+        /// The class of the error.
+        kind: ErrorKind,
+        /// What went wrong.
+        cause: String,
+        /// What to do about it.
+        remedy: String,
+    },
+    /// No reply within the timeout.
+    #[error(
+        "`{op}`: no reply from server `{server}` within {after:?} (server overloaded, hung or unreachable)"
+    )]
+    Timeout {
+        /// The operation.
+        op: String,
+        /// The server id.
+        server: String,
+        /// The timeout.
+        after: Duration,
+    },
+    /// The request reached no server (none serves the key).
+    #[error("`{key}`: no server answered (it is not running, or its id or namespace differ)")]
+    NoReply {
+        /// The key expression asked.
+        key: String,
+    },
+    /// The server's liveliness token vanished: it stopped or the link broke.
+    #[error("server `{server}` is gone (its liveliness token vanished); make envs on a running server")]
+    ServerLost {
+        /// The server id.
+        server: String,
+    },
+    /// A reply that is not protocol v1.
+    #[error("protocol violation: {0}")]
+    Protocol(String),
+    /// Zenoh failed (open, declare, send).
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
+
+/// Result alias of the client.
+pub type Result<T, E = ClientError> = std::result::Result<T, E>;
+
+fn zerr(e: impl std::fmt::Display) -> ClientError {
+    ClientError::Zenoh(e.to_string())
+}
+
+/// How to reach a server.
+#[derive(Clone, Debug)]
+pub struct ClientOptions {
+    /// Zenoh endpoints to connect to (the server's, or a router's).
+    pub connect: Vec<String>,
+    /// Zenoh mode of the client session (`client` by default).
+    pub mode: String,
+    /// The namespace.
+    pub namespace: String,
+    /// The server id; `None`: the first server found alive in the namespace.
+    pub server_id: Option<String>,
+    /// Deadline of each request.
+    pub timeout: Duration,
+}
+
+impl Default for ClientOptions {
+    fn default() -> Self {
+        Self {
+            connect: vec![p::DEFAULT_LISTEN.to_string()],
+            mode: "client".into(),
+            namespace: p::DEFAULT_NAMESPACE.into(),
+            server_id: None,
+            timeout: Duration::from_secs(10),
+        }
+    }
+}
+
+/// A session to one server (shared by the [`RemoteBatch`]es on it).
+pub struct Connection {
+    session: zenoh::Session,
+    namespace: String,
+    server_id: String,
+    client_id: String,
+    timeout: Duration,
+    lost: Arc<AtomicBool>,
+    _token: LivelinessToken,
+    _server_watch: zenoh::pubsub::Subscriber<()>,
+}
+
+impl std::fmt::Debug for Connection {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Connection")
+            .field("server_id", &self.server_id)
+            .field("client_id", &self.client_id)
+            .finish()
+    }
+}
+
+impl Connection {
+    /// Opens a session, finds the server (by id, or the first alive in the namespace),
+    /// declares this client's liveliness token and watches the server's.
+    pub fn open(opts: &ClientOptions) -> Result<Arc<Self>> {
+        let config =
+            crate::server::zenoh_config(&opts.mode, &[], &opts.connect, false).map_err(ClientError::Zenoh)?;
+        let session = zenoh::open(config).wait().map_err(zerr)?;
+        let ns = &opts.namespace;
+        let pattern = p::alive_key(ns, opts.server_id.as_deref().unwrap_or("*"));
+        let deadline = Instant::now() + opts.timeout;
+        // The link may take a moment after `open`: ask until the deadline.
+        let server_id = loop {
+            let replies = session
+                .liveliness()
+                .get(&pattern)
+                .timeout(Duration::from_millis(500))
+                .wait()
+                .map_err(zerr)?;
+            let mut found = None;
+            while let Ok(Some(r)) = replies.recv_deadline(Instant::now() + Duration::from_secs(1)) {
+                if let Ok(s) = r.result() {
+                    let key = s.key_expr().as_str();
+                    found = key.strip_suffix("/alive").and_then(|k| k.rsplit('/').next()).map(str::to_string);
+                    break;
+                }
+            }
+            if let Some(id) = found {
+                break id;
+            }
+            if Instant::now() >= deadline {
+                return Err(ClientError::NoReply { key: pattern });
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let client_id = format!("{}-{}", session.zid(), std::process::id());
+        let token = session.liveliness().declare_token(p::client_key(ns, &client_id)).wait().map_err(zerr)?;
+        let lost = Arc::new(AtomicBool::new(false));
+        let flag = lost.clone();
+        let watch = session
+            .liveliness()
+            .declare_subscriber(p::alive_key(ns, &server_id))
+            .history(true)
+            .callback(move |s| {
+                if s.kind() == SampleKind::Delete {
+                    flag.store(true, Ordering::SeqCst);
+                }
+            })
+            .wait()
+            .map_err(zerr)?;
+        Ok(Arc::new(Self {
+            session,
+            namespace: ns.clone(),
+            server_id,
+            client_id,
+            timeout: opts.timeout,
+            lost,
+            _token: token,
+            _server_watch: watch,
+        }))
+    }
+
+    /// The server's id.
+    pub fn server_id(&self) -> &str {
+        &self.server_id
+    }
+
+    /// This client's id (its envs are freed when its token vanishes).
+    pub fn client_id(&self) -> &str {
+        &self.client_id
+    }
+
+    /// Whether the server's liveliness token vanished.
+    pub fn server_lost(&self) -> bool {
+        self.lost.load(Ordering::SeqCst)
+    }
+
+    /// Sends raw bytes to `op` and returns the raw reply (no decoding): for tests and
+    /// foreign payloads.
+    pub fn call_raw(&self, op: &str, payload: Vec<u8>) -> Result<Vec<u8>> {
+        self.call_raw_timeout(op, payload, self.timeout)
+    }
+
+    fn call_raw_timeout(&self, op: &str, payload: Vec<u8>, timeout: Duration) -> Result<Vec<u8>> {
+        if self.server_lost() {
+            return Err(ClientError::ServerLost { server: self.server_id.clone() });
+        }
+        let key = p::op_key(&self.namespace, &self.server_id, op);
+        let start = Instant::now();
+        let replies = self.session.get(&key).payload(payload).timeout(timeout).wait().map_err(zerr)?;
+        // Zenoh ends the query at its timeout; the grace only guards against a lost end.
+        match replies.recv_deadline(start + timeout + Duration::from_millis(500)) {
+            Ok(Some(reply)) => match reply.into_result() {
+                Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
+                Err(e) => Err(ClientError::Protocol(format!(
+                    "`{op}`: a Zenoh error reply: {}",
+                    String::from_utf8_lossy(&e.payload().to_bytes())
+                ))),
+            },
+            Ok(None) => Err(self.timeout_error(op, timeout)),
+            Err(_) if start.elapsed() >= timeout.mul_f64(0.9) => Err(self.timeout_error(op, timeout)),
+            Err(_) if self.server_lost() => Err(ClientError::ServerLost { server: self.server_id.clone() }),
+            Err(_) => Err(ClientError::NoReply { key }),
+        }
+    }
+
+    fn timeout_error(&self, op: &str, after: Duration) -> ClientError {
+        if self.server_lost() {
+            return ClientError::ServerLost { server: self.server_id.clone() };
+        }
+        ClientError::Timeout { op: op.into(), server: self.server_id.clone(), after }
+    }
+
+    /// Sends `request` to `op` and decodes the reply (an error reply is
+    /// [`ClientError::Remote`]).
+    pub fn call<T: DeserializeOwned>(&self, op: &str, request: &impl Serialize) -> Result<T> {
+        decode_reply(op, &self.call_raw(op, p::encode(request))?)
+    }
+}
+
+/// Decodes a reply: an error reply becomes [`ClientError::Remote`].
+pub fn decode_reply<T: DeserializeOwned>(op: &str, bytes: &[u8]) -> Result<T> {
+    let env: p::Envelope =
+        rmp_serde::from_slice(bytes).map_err(|e| ClientError::Protocol(format!("`{op}` reply: {e}")))?;
+    if env.v.as_ref().and_then(|v| v.as_u64()) != Some(u64::from(p::VERSION)) {
+        return Err(ClientError::Protocol(format!("`{op}` reply: v = {:?}, expected {}", env.v, p::VERSION)));
+    }
+    if let Some(e) = env.error {
+        return Err(ClientError::Remote { op: op.into(), kind: e.kind, cause: e.cause, remedy: e.remedy });
+    }
+    rmp_serde::from_slice(bytes).map_err(|e| ClientError::Protocol(format!("`{op}` reply: {e}")))
+}
+
+/// What to make: a config like Python's keyword arguments or a TOML document.
+#[derive(Clone, Debug, Default)]
+pub struct MakeOptions {
+    /// `paper` (default) or `random`.
+    pub scenario: Option<String>,
+    /// A whole config as TOML (instead of `scenario`).
+    pub toml: Option<String>,
+    /// Config fields merged into the base.
+    pub overrides: Option<serde_json::Value>,
+    /// Envs in the batch (default 1).
+    pub num_envs: usize,
+    /// The autoreset mode.
+    pub autoreset: AutoReset,
+    /// Threads stepping the batch (default: the server's choice).
+    pub threads: Option<usize>,
+}
+
+/// What a step returns (decoded arrays).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepOutput {
+    /// Observations, `num_envs × obs_dim`.
+    pub obs: Vec<f32>,
+    /// Rewards.
+    pub rewards: Vec<f64>,
+    /// Terminated flags.
+    pub terminated: Vec<bool>,
+    /// Truncated flags.
+    pub truncated: Vec<bool>,
+    /// Envs reset during this step.
+    pub was_reset: Vec<bool>,
+    /// Infos (when asked).
+    pub infos: Option<Vec<StepInfo>>,
+    /// `same_step`: final observations (rows of envs that ended).
+    pub final_obs: Option<Vec<f32>>,
+    /// `same_step`: envs that ended in this step.
+    pub has_final: Option<Vec<bool>>,
+    /// `same_step`: their final infos.
+    pub final_infos: Option<Vec<Option<StepInfo>>>,
+}
+
+impl StepOutput {
+    /// Decodes a step reply.
+    pub fn from_reply(r: p::StepReply) -> Result<Self> {
+        let pe = ClientError::Protocol;
+        Ok(Self {
+            obs: p::f32s("obs", &r.obs).map_err(pe)?,
+            rewards: p::f64s("rewards", &r.rewards).map_err(pe)?,
+            terminated: p::bools("terminated", &r.terminated).map_err(pe)?,
+            truncated: p::bools("truncated", &r.truncated).map_err(pe)?,
+            was_reset: p::bools("was_reset", &r.was_reset).map_err(pe)?,
+            infos: r.infos,
+            final_obs: r.final_obs.map(|b| p::f32s("final_obs", &b)).transpose().map_err(pe)?,
+            has_final: r.has_final.map(|b| p::bools("has_final", &b)).transpose().map_err(pe)?,
+            final_infos: r.final_infos,
+        })
+    }
+}
+
+/// A batch of envs on a server.
+#[derive(Debug)]
+pub struct RemoteBatch {
+    conn: Arc<Connection>,
+    spec: p::SpecReply,
+    closed: bool,
+}
+
+impl RemoteBatch {
+    /// Makes a batch on the server of `conn`.
+    pub fn make(conn: &Arc<Connection>, opts: &MakeOptions) -> Result<Self> {
+        let req = p::MakeRequest {
+            v: p::VERSION,
+            scenario: opts.scenario.clone(),
+            toml: opts.toml.clone(),
+            overrides: opts.overrides.clone(),
+            num_envs: Some(opts.num_envs.max(1)),
+            autoreset: Some(opts.autoreset),
+            threads: opts.threads,
+            client_id: Some(conn.client_id.clone()),
+        };
+        let spec: p::SpecReply = conn.call("make", &req)?;
+        Ok(Self { conn: conn.clone(), spec, closed: false })
+    }
+
+    /// The batch's id on its server.
+    pub fn env_id(&self) -> u64 {
+        self.spec.env_id
+    }
+    /// The spec the server sent with `make`.
+    pub fn spec(&self) -> &p::SpecReply {
+        &self.spec
+    }
+    /// Envs in the batch.
+    pub fn num_envs(&self) -> usize {
+        self.spec.num_envs
+    }
+    /// Observation length per env.
+    pub fn obs_dim(&self) -> usize {
+        self.spec.obs_dim
+    }
+    /// The connection.
+    pub fn connection(&self) -> &Arc<Connection> {
+        &self.conn
+    }
+
+    /// Asks the server for the spec again.
+    pub fn fetch_spec(&self) -> Result<p::SpecReply> {
+        self.conn.call("spec", &p::EnvRequest { v: p::VERSION, env_id: self.env_id() })
+    }
+
+    /// Resets every env (env `i` seeded `seed + i`); the observations.
+    pub fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>> {
+        let r = p::ResetRequest {
+            v: p::VERSION,
+            env_id: self.env_id(),
+            seed,
+            infos: Some(false),
+            ..Default::default()
+        };
+        self.reset_with(&r).map(|(obs, _)| obs)
+    }
+
+    /// A full reset request (its `v` and `env_id` are set here); observations and infos.
+    pub fn reset_with(&mut self, req: &p::ResetRequest) -> Result<(Vec<f32>, Option<Vec<StepInfo>>)> {
+        let req = p::ResetRequest { v: p::VERSION, env_id: self.env_id(), ..req.clone() };
+        let r: p::ResetReply = self.conn.call("reset", &req)?;
+        Ok((p::f32s("obs", &r.obs).map_err(ClientError::Protocol)?, r.infos))
+    }
+
+    /// Steps every env (`actions`: `num_envs × 2`), with infos.
+    pub fn step(&mut self, actions: &[f64]) -> Result<StepOutput> {
+        self.step_opts(actions, true)
+    }
+
+    /// Steps every env; `infos`: whether the reply carries them.
+    pub fn step_opts(&mut self, actions: &[f64], infos: bool) -> Result<StepOutput> {
+        let req = p::StepRequest {
+            v: Some(p::VERSION),
+            env_id: self.env_id(),
+            actions: p::f64_bytes(actions),
+            infos: Some(infos),
+        };
+        StepOutput::from_reply(self.conn.call("step", &req)?)
+    }
+
+    /// The actions of the policy `spec` (`planner`, `hysteresis:1`, `fixed:30,10`, ...) for
+    /// every env, computed on the server (`num_envs × 2`).
+    pub fn plan(&mut self, policy: &str) -> Result<Vec<f64>> {
+        let req = p::PlanRequest { v: p::VERSION, env_id: self.env_id(), policy: policy.into() };
+        let r: p::PlanReply = self.conn.call("plan", &req)?;
+        p::f64s("actions", &r.actions).map_err(ClientError::Protocol)
+    }
+
+    /// Frees the batch on the server.
+    pub fn close(mut self) -> Result<()> {
+        self.closed = true;
+        let _: p::CloseReply =
+            self.conn.call("close", &p::EnvRequest { v: p::VERSION, env_id: self.env_id() })?;
+        Ok(())
+    }
+}
+
+impl Drop for RemoteBatch {
+    fn drop(&mut self) {
+        if !self.closed && !self.conn.server_lost() {
+            // Best effort, without waiting: the leases free it otherwise.
+            let req = p::encode(&p::EnvRequest { v: p::VERSION, env_id: self.env_id() });
+            let key = p::op_key(&self.conn.namespace, &self.conn.server_id, "close");
+            let _ = self.conn.session.get(key).payload(req).timeout(Duration::from_secs(1)).wait();
+        }
+    }
+}

@@ -1,0 +1,10 @@
+//! vortex-gym environments served over Eclipse Zenoh.
+//!
+//! * [`protocol`]: protocol v1 (key expressions, messages, array encoding); the normative
+//!   text is `docs/protocol.md`.
+//! * [`server`]: the server hosting `env_core::batch::Batch`es (binary `env_server serve`).
+//! * [`client`]: the Rust client, [`client::RemoteBatch`].
+
+pub mod client;
+pub mod protocol;
+pub mod server;
