@@ -13,8 +13,9 @@ PROFILE := --release
 export PYO3_PYTHON := $(CURDIR)/$(VPY)
 # cargo-nextest when present, plain cargo test otherwise.
 NEXTEST := $(shell $(CARGO) nextest --version >/dev/null 2>&1 && echo yes)
-# The test hook of env_core (Env::inject_fault) for the mid-segment failure tests.
-TEST_FEATURES := --features env_core/fault-injection
+# The test hooks of env_core (Env::inject_fault) and env_server (ops __fault, __panic) for the
+# mid-segment failure and panic tests.
+TEST_FEATURES := --features env_core/fault-injection,env_server/fault-injection
 
 .PHONY: fixtures bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
 
@@ -62,6 +63,12 @@ develop: venv ## Build the Python package (release) into .venv
 	cd py_gym && VIRTUAL_ENV=$(CURDIR)/$(VENV) PATH=$(CURDIR)/$(VENV)/bin:$$PATH maturin develop --release --locked --quiet
 
 py-test: develop ## The Python suite (tests/python), stubs checked by mypy's stubtest
+	@# env_server for the remote tests, built as rust-test builds it (so no rebuild in between).
+ifeq ($(NEXTEST),yes)
+	$(CARGO) nextest run --no-run --locked --workspace $(PROFILE) $(TEST_FEATURES)
+else
+	$(CARGO) test --no-run --locked --workspace $(PROFILE) $(TEST_FEATURES)
+endif
 	cd tests/python && $(CURDIR)/$(VPY) -m pytest -q -W error::UserWarning .
 	cd /tmp && $(CURDIR)/$(VPY) -m mypy.stubtest vortex_gym._core
 	$(VPY) examples/mission.py --out target/smoke/mission.png > /dev/null

@@ -305,12 +305,50 @@ fn handle(state: &State, op: &str, payload: &[u8]) -> Reply {
             info!(env_id = r.env_id, "closed");
             Ok(p::encode(&p::CloseReply { v: p::VERSION, env_id: r.env_id, closed: true }))
         }
+        #[cfg(feature = "fault-injection")]
+        "__fault" => {
+            let r: FaultRequest = decode(op, payload)?;
+            state.with_hosted(r.env_id, |h| {
+                if r.env >= h.batch.len() {
+                    return Err(Failure::new(
+                        ErrorKind::Config,
+                        format!("`env` = {}: out of range", r.env),
+                        "-",
+                    ));
+                }
+                h.batch.inject_fault(r.env, r.step);
+                Ok(p::encode(&p::CloseReply { v: p::VERSION, env_id: r.env_id, closed: false }))
+            })
+        }
+        #[cfg(feature = "fault-injection")]
+        "__panic" => {
+            let r: p::EnvRequest = decode(op, payload)?;
+            if r.env_id == 0 {
+                panic!("injected panic outside any env");
+            }
+            state.with_hosted(r.env_id, |_| -> Reply {
+                panic!("injected panic while serving env {}", r.env_id)
+            })
+        }
         other => Err(Failure::new(
             ErrorKind::NotFound,
             format!("unknown operation `{other}`"),
             format!("use one of {}", p::OPS.join(", ")),
         )),
     }
+}
+
+/// Test hook (feature `fault-injection`, op `__fault`): `Env::inject_fault(step)` on env
+/// `env` of batch `env_id`.
+#[cfg(feature = "fault-injection")]
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FaultRequest {
+    #[allow(dead_code)]
+    v: u32,
+    env_id: u64,
+    env: usize,
+    step: usize,
 }
 
 fn spec(state: &State, env_id: u64, batch: &Batch) -> p::SpecReply {
