@@ -1,0 +1,108 @@
+"""vortex_gym.remote.RemoteVectorEnv against a live env_server: the same seeds give the
+same observations, rewards, flags and infos as the in-process VortexVectorEnv (NEXT_STEP and
+SAME_STEP), planner actions come from the server, error replies raise the package's
+exceptions, and a killed server raises ServerError within the timeout."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+from server_util import CHEAP, Server
+
+import vortex_gym
+from vortex_gym.remote import RemoteVectorEnv
+
+
+@pytest.fixture(scope="module")
+def server():
+    s = Server()
+    yield s
+    s.stop()
+
+
+def remote(server, n, mode=AutoresetMode.NEXT_STEP, **kw):
+    return RemoteVectorEnv(n, autoreset_mode=mode, connect=server.endpoint, namespace=server.namespace, **CHEAP, **kw)
+
+
+def assert_infos_equal(a, b):
+    assert a.keys() == b.keys()
+    for k in a:
+        if isinstance(a[k], dict):
+            assert_infos_equal(a[k], b[k])
+        elif a[k].dtype == object:
+            for x, y in zip(a[k], b[k]):
+                np.testing.assert_array_equal(x, y)
+        else:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_remote_rollout_equals_in_process(server, mode):
+    n = 3
+    env = remote(server, n, mode)
+    local = vortex_gym.VortexVectorEnv(n, autoreset_mode=mode, **CHEAP)
+    try:
+        assert env.single_observation_space == local.single_observation_space
+        assert env.metadata["autoreset_mode"] == mode
+        (o1, i1), (o2, i2) = env.reset(seed=5), local.reset(seed=5)
+        np.testing.assert_array_equal(o1, o2)
+        assert_infos_equal(i1, i2)
+        rng = np.random.default_rng(0)
+        ends = 0
+        for _ in range(8):
+            a = rng.uniform(-1.2, 1.2, size=(n, 2))
+            r1, r2 = env.step(a), local.step(a)
+            for x, y in zip(r1[:4], r2[:4]):
+                np.testing.assert_array_equal(x, y)
+            assert_infos_equal(r1[4], r2[4])
+            ends += int((r1[2] | r1[3]).sum())
+        assert ends > 0
+        # A masked reset with options.
+        mask = np.array([False, True, False])
+        (o1, i1) = env.reset(seed=[None, 9, None], options={"reset_mask": mask, "truth": [30.0, 0.5, 0.8]})
+        (o2, i2) = local.reset(seed=[None, 9, None], options={"reset_mask": mask, "truth": [30.0, 0.5, 0.8]})
+        np.testing.assert_array_equal(o1, o2)
+        assert_infos_equal(i1, i2)
+    finally:
+        env.close()
+        local.close()
+
+
+def test_plan_and_errors(server):
+    env = remote(server, 2)
+    try:
+        env.reset(seed=0)
+        a = env.plan("fixed:30,10")
+        np.testing.assert_allclose(a, [[-0.25, 2 * 5 / 35 - 1]] * 2)
+        env.step(env.plan("planner", timeout=60))
+        with pytest.raises(vortex_gym.ActionError, match="env 1"):
+            env.step([[0.0, 0.0], [np.nan, 0.0]])
+        with pytest.raises(vortex_gym.ActionError, match="shape"):
+            env.step([0.0, 0.0])
+        with pytest.raises(vortex_gym.ConfigError, match="policy"):
+            env.plan("oracle")
+    finally:
+        env.close()
+    with pytest.raises(vortex_gym.ConfigError, match="t_final"):
+        RemoteVectorEnv(1, connect=server.endpoint, namespace=server.namespace, t_final=-1.0)
+    with pytest.raises(vortex_gym.ServerError):
+        env.step([[0.0, 0.0]] * 2)  # closed
+
+
+def test_a_killed_server_raises_server_error_within_the_timeout():
+    s = Server()
+    try:
+        env = RemoteVectorEnv(1, connect=s.endpoint, namespace=s.namespace, timeout=3.0, **CHEAP)
+        env.reset(seed=0)
+        s.stop()
+        t0 = time.monotonic()
+        with pytest.raises(vortex_gym.ServerError):
+            env.step([[0.0, 0.0]])
+        assert time.monotonic() - t0 < 4.0
+        env.close()
+    finally:
+        if s.proc.poll() is None:
+            s.stop()
