@@ -1,0 +1,63 @@
+//! The server as a library, in this process: start, serve a client, stop (bounded in time),
+//! after which the client fails fast.
+
+mod common;
+
+use common::cheap;
+use env_server::client::{ClientError, ClientOptions, Connection, MakeOptions, RemoteBatch};
+use env_server::server::{Server, ServerOptions};
+use std::time::{Duration, Instant};
+
+#[test]
+fn an_in_process_server_serves_and_stops_cleanly() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let namespace = format!("inproc{}", std::process::id());
+    let opts = ServerOptions {
+        listen: vec![endpoint.clone()],
+        namespace: namespace.clone(),
+        id: Some("lib".into()),
+        max_envs: 8,
+        ..ServerOptions::default()
+    };
+    let server = Server::start(&opts).unwrap();
+    assert_eq!(
+        server.ready_line(),
+        format!("env_server ready: listening on {endpoint} namespace {namespace} id lib")
+    );
+    let conn = Connection::open(&ClientOptions {
+        connect: vec![endpoint],
+        namespace,
+        server_id: None,
+        timeout: Duration::from_secs(3),
+        ..ClientOptions::default()
+    })
+    .unwrap();
+    let mut b = RemoteBatch::make(
+        &conn,
+        &MakeOptions { overrides: Some(cheap(10.0, 30.0, 8)), num_envs: 2, ..Default::default() },
+    )
+    .unwrap();
+    assert_eq!(server.envs_hosted(), 2);
+    b.reset(Some(0)).unwrap();
+    b.step(&[0.0; 4]).unwrap();
+
+    // Stop must not hang: run it on a thread and bound it.
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        server.stop();
+        let _ = tx.send(());
+    });
+    rx.recv_timeout(Duration::from_secs(15)).expect("Server::stop returned within 15 s");
+    let t0 = Instant::now();
+    let err = b.step(&[0.0; 4]).unwrap_err();
+    assert!(t0.elapsed() < Duration::from_secs(4), "{:?}", t0.elapsed());
+    assert!(
+        matches!(
+            err,
+            ClientError::ServerLost { .. } | ClientError::NoReply { .. } | ClientError::Timeout { .. }
+        ),
+        "{err}"
+    );
+    std::mem::forget(b);
+}
