@@ -10,7 +10,9 @@ planner that leaves its formation only for an optimum ``M`` decades of ξ better
 ``fixed:RHO,R``, ``fixed_best`` (the scenario's best single fixed formation found by
 ``examples/scenario_study.rs`` on seeds 0..50), ``random:SEED``, and every trained agent under ``--models`` (a folder with
 ``run.json`` and ``model.zip``, see ``vortex_gym.train``) whose scenario matches — or all of
-them with ``--agents-everywhere`` (how a policy trained on one scenario does on the others).
+them with ``--agents-everywhere`` (how a policy trained on one scenario does on the others) —
+twice: ``agent:<run>`` (the final model) and ``agent_best:<run>`` (the best model on the
+training-time held-out evaluation seeds 1 000 000 + k, disjoint from these).
 
 Every policy flies one episode per seed, the same seeds for every policy (the same truth,
 start, initial estimate and measurement noise): the comparison is paired. The seeds start at
@@ -96,10 +98,10 @@ def make_policy(spec: str, venv: Any, scenario: str) -> Any:
         return FixedPolicy(venv, rho, radius)
     if kind == "random":
         return RandomPolicy(venv, int(arg or 0))
-    if kind == "agent":
+    if kind in ("agent", "agent_best"):
         from vortex_gym.train import AgentPolicy
 
-        return AgentPolicy.load(arg)
+        return AgentPolicy.load(arg, best=kind == "agent_best")
     raise SystemExit(f"unknown policy {spec!r}")
 
 
@@ -264,7 +266,7 @@ def agents(models: Path, scenario: str, everywhere: bool) -> list[str]:
     for run in sorted(models.glob("*/run.json")):
         trained_on = json.loads(run.read_text())["settings"]["scenario"]
         if everywhere or trained_on == scenario:
-            out.append(f"agent:{run.parent}")
+            out += [f"agent:{run.parent}", f"agent_best:{run.parent}"]
     return out
 
 
@@ -292,7 +294,8 @@ def main(argv: list[str] | None = None) -> int:
         res = {}
         for spec in specs:
             t0 = time.perf_counter()
-            name = spec if not spec.startswith("agent:") else "agent:" + Path(spec[6:]).name
+            kind, _, arg = spec.partition(":")
+            name = f"{kind}:{Path(arg).name}" if kind in ("agent", "agent_best") else spec
             if spec == "fixed_best":
                 name = "fixed_best:{:g},{:g}".format(*BEST_FIXED[scenario])
             res[name] = run_policy(scenario, spec, seeds, env_kwargs)
