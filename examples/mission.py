@@ -3,7 +3,8 @@
 Runs ``vortex_gym/VortexSamplingPaper-v0`` (truth Ω = (30, 0.5, 0.8), N = 5, 50³ grid,
 σ = 0.1) with :class:`vortex_gym.baselines.ObservabilityPlanner` deciding every 50 s, prints
 the plan, the estimate and the error at every decision and a final table, and writes the
-Fig. 8 picture to ``out/mission.png``.
+Fig. 8 picture to ``out/mission.png``; then flies the committed trained agent
+(``models/ppo_hard_0``) beside the planner on one episode of the hard scenario.
 
     python examples/mission.py [--seed S] [--out out/mission.png]      (or: make demo)
 """
@@ -25,6 +26,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="out/mission.png")
+    parser.add_argument("--agent", default="models/ppo_hard_0", help="a trained agent to fly beside the planner")
     args = parser.parse_args()
 
     # xi_true (the gramian about the truth, shown in the table) is computed on request only.
@@ -70,6 +72,28 @@ def main() -> None:
     planner.predict(obs)  # the analysis at t = T_final, drawn in panel (c) as in Fig. 8
     Image.fromarray(env.render()).save(args.out)
     print(f"\nwrote {args.out}")
+    if args.agent and os.path.exists(os.path.join(args.agent, "run.json")):
+        compare_with_agent(args.agent, args.seed)
+
+
+def compare_with_agent(folder: str, seed: int) -> None:
+    """The hard scenario, one episode per policy from the same seed: the planner beside a
+    trained agent (``make study`` compares them on 50 seeds with intervals)."""
+    from vortex_gym.train import AgentPolicy
+
+    print(f"\nHard scenario (vortex_gym/VortexSamplingHard-v0), seed {seed}: the planner and the agent {folder}")
+    print(f"{'policy':>10}  " + "  ".join(f"{50 * (k + 1):>6}" for k in range(8)) + "   (error after each 50 s decision)")
+    agent = AgentPolicy.load(folder, best=True)
+    for name in ("planner", "agent"):
+        env = gym.make("vortex_gym/VortexSamplingHard-v0")
+        policy = ObservabilityPlanner(env) if name == "planner" else agent
+        obs, _ = env.reset(seed=seed)
+        errors, terminated = [], False
+        while not terminated:
+            action, _ = policy.predict(obs, deterministic=True)
+            obs, _, terminated, _, info = env.step(action)
+            errors.append(info["estimate_error"])
+        print(f"{name:>10}  " + "  ".join(f"{e:6.3f}" for e in errors) + f"   mission-mean {np.mean(errors):.3f}")
 
 
 if __name__ == "__main__":
