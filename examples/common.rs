@@ -1,4 +1,6 @@
-//! What the examples share: writing their output file.
+//! What the examples share: writing their output file, seed ranges, bootstrap intervals.
+//! Each example uses a part of it.
+#![allow(dead_code)]
 
 use std::path::Path;
 
@@ -10,4 +12,38 @@ pub fn write_output(path: impl AsRef<Path>, contents: &str) -> Result<(), String
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }
     std::fs::write(path, contents).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// A range of seeds `A..B` (a newtype so clap takes it as one value).
+#[derive(Clone, Debug)]
+pub struct Seeds(pub Vec<u64>);
+
+/// Parses `A..B` (end excluded; at least two seeds).
+pub fn parse_seeds(text: &str) -> Result<Seeds, String> {
+    let (a, b) = text.split_once("..").ok_or("A..B")?;
+    let a: u64 = a.parse().map_err(|e| format!("{a}: {e}"))?;
+    let b: u64 = b.parse().map_err(|e| format!("{b}: {e}"))?;
+    if b < a + 2 {
+        return Err("at least two seeds".into());
+    }
+    Ok(Seeds((a..b).collect()))
+}
+
+/// Resamples of the bootstrap intervals.
+pub const BOOTSTRAP: usize = 10_000;
+
+/// The mean of `x`.
+pub fn mean(x: &[f64]) -> f64 {
+    x.iter().sum::<f64>() / x.len() as f64
+}
+
+/// 95 % bootstrap percentile interval of the mean of `x` ([`BOOTSTRAP`] resamples, seeded).
+pub fn interval(x: &[f64], seed: u64) -> (f64, f64) {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = env_core::Rng::seed_from_u64(seed);
+    let n = x.len();
+    let mut means: Vec<f64> =
+        (0..BOOTSTRAP).map(|_| (0..n).map(|_| x[rng.random_range(0..n)]).sum::<f64>() / n as f64).collect();
+    means.sort_by(f64::total_cmp);
+    (means[(0.025 * BOOTSTRAP as f64) as usize], means[(0.975 * BOOTSTRAP as f64) as usize - 1])
 }

@@ -28,13 +28,13 @@
 //! (`--policies` is split at `;`, e.g. `--policies 'planner;fixed:30,10'`.)
 
 mod common;
+use common::{Seeds, interval, mean, parse_seeds};
 mod progress;
 
 use baselines::{Horizon, Metric, ObservabilityPlanner, PlannerConfig, Policy, parse_policy};
 use clap::Parser;
 use env_core::env::AgentView;
 use env_core::env::{Env, EnvConfig};
-use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
 use serde_json::json;
 use std::fmt::Write as _;
@@ -42,7 +42,6 @@ use std::process::ExitCode;
 
 const DEFAULT_POLICIES: [&str; 5] = ["planner", "fixed:30,10", "fixed:0,10", "fixed:60,10", "random"];
 const THRESHOLD: f64 = 0.05;
-const BOOTSTRAP: usize = 10_000;
 
 /// The paired policy study of the paper scenario.
 #[derive(Parser, Debug)]
@@ -61,20 +60,6 @@ struct Args {
     /// Output JSON file; the markdown tables go next to it (`.md`).
     #[arg(long, default_value = "out/policy_study.json")]
     out: String,
-}
-
-/// A range of seeds (a newtype so clap takes it as one value).
-#[derive(Clone, Debug)]
-struct Seeds(Vec<u64>);
-
-fn parse_seeds(text: &str) -> Result<Seeds, String> {
-    let (a, b) = text.split_once("..").ok_or("A..B")?;
-    let a: u64 = a.parse().map_err(|e| format!("{a}: {e}"))?;
-    let b: u64 = b.parse().map_err(|e| format!("{b}: {e}"))?;
-    if b < a + 2 {
-        return Err("at least two seeds".into());
-    }
-    Ok(Seeds((a..b).collect()))
 }
 
 /// A policy that decides every `every` environment steps and holds its action in between.
@@ -156,20 +141,6 @@ fn time_to_threshold(ep: &Episode) -> Option<f64> {
         }
     }
     t
-}
-
-fn mean(x: &[f64]) -> f64 {
-    x.iter().sum::<f64>() / x.len() as f64
-}
-
-/// 95 % bootstrap percentile interval of the mean of `x` (seeded).
-fn interval(x: &[f64], seed: u64) -> (f64, f64) {
-    let mut rng = env_core::Rng::seed_from_u64(seed);
-    let n = x.len();
-    let mut means: Vec<f64> =
-        (0..BOOTSTRAP).map(|_| (0..n).map(|_| x[rng.random_range(0..n)]).sum::<f64>() / n as f64).collect();
-    means.sort_by(f64::total_cmp);
-    (means[(0.025 * BOOTSTRAP as f64) as usize], means[(0.975 * BOOTSTRAP as f64) as usize - 1])
 }
 
 fn fmt_ci(x: &[f64], digits: usize, seed: u64) -> String {

@@ -33,18 +33,17 @@
 //! ```
 
 mod common;
+use common::{Seeds, interval, mean, parse_seeds};
 mod progress;
 
 use baselines::{Policy, parse_policy};
 use clap::Parser;
 use env_core::env::{Env, EnvConfig, ResetOptions};
-use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
 use serde_json::json;
 use std::fmt::Write as _;
 use std::process::ExitCode;
 
-const BOOTSTRAP: usize = 10_000;
 /// First seed of the oracle's selection episodes.
 const ORACLE_BASE: u64 = 10_000;
 
@@ -77,19 +76,6 @@ struct Args {
     /// Output JSON file; the markdown goes next to it (`.md`).
     #[arg(long, default_value = "out/scenario_study.json")]
     out: String,
-}
-
-#[derive(Clone, Debug)]
-struct Seeds(Vec<u64>);
-
-fn parse_seeds(text: &str) -> Result<Seeds, String> {
-    let (a, b) = text.split_once("..").ok_or("A..B")?;
-    let a: u64 = a.parse().map_err(|e| format!("{a}: {e}"))?;
-    let b: u64 = b.parse().map_err(|e| format!("{b}: {e}"))?;
-    if b < a + 2 {
-        return Err("at least two seeds".into());
-    }
-    Ok(Seeds((a..b).collect()))
 }
 
 #[derive(Clone, Debug)]
@@ -150,20 +136,6 @@ fn episode(
             return Ok(Episode { errors, truth });
         }
     }
-}
-
-fn mean(x: &[f64]) -> f64 {
-    x.iter().sum::<f64>() / x.len() as f64
-}
-
-/// 95 % bootstrap percentile interval of the mean of `x` (seeded).
-fn interval(x: &[f64], seed: u64) -> (f64, f64) {
-    let mut rng = env_core::Rng::seed_from_u64(seed);
-    let n = x.len();
-    let mut means: Vec<f64> =
-        (0..BOOTSTRAP).map(|_| (0..n).map(|_| x[rng.random_range(0..n)]).sum::<f64>() / n as f64).collect();
-    means.sort_by(f64::total_cmp);
-    (means[(0.025 * BOOTSTRAP as f64) as usize], means[(0.975 * BOOTSTRAP as f64) as usize - 1])
 }
 
 fn fmt_ci(x: &[f64], seed: u64) -> String {
