@@ -34,7 +34,7 @@ from gymnasium.vector.utils import batch_space
 
 from .envs import _plain, options_json
 from .exceptions import ActionError, ConfigError, EpisodeError, NumericalError, ServerError
-from .vector import _MODES, _mode_of, _with_masks, reset_mask_of, seed_list
+from .vector import _MODES, _mode_of, _with_masks, reset_arguments
 
 __all__ = ["RemoteVectorEnv", "PROTOCOL_VERSION"]
 
@@ -186,12 +186,7 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
 
     # -- gymnasium --------------------------------------------------------------------
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
-        seeds = seed_list(seed, self.num_envs)
-        options = dict(options or {})
-        mask = reset_mask_of(options, self.num_envs)
-        first = seeds[0] if mask is None else None
-        if first is not None:
-            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(first)
+        seeds, mask, options = reset_arguments(self, seed, options)
         request: dict[str, Any] = {"v": PROTOCOL_VERSION, "env_id": self.env_id, "seeds": seeds}
         if mask is not None:
             request["mask"] = mask.astype(np.uint8).tobytes()

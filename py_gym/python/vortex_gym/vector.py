@@ -84,6 +84,17 @@ def reset_mask_of(options: dict[str, Any], num_envs: int) -> np.ndarray | None:
     return mask
 
 
+def reset_arguments(venv: gym.vector.VectorEnv, seed: Any, options: dict[str, Any] | None):
+    """The per-env seeds, the ``reset_mask`` (or None) and the remaining options of a vector
+    env's ``reset``, seeding ``venv``'s own generator from the first seed of a full reset."""
+    seeds = seed_list(seed, venv.num_envs)
+    options = dict(options or {})
+    mask = reset_mask_of(options, venv.num_envs)
+    if mask is None and seeds[0] is not None:
+        venv._np_random, venv._np_random_seed = gym.utils.seeding.np_random(seeds[0])
+    return seeds, mask, options
+
+
 class BatchBuffers:
     """A Rust batch of ``num_envs`` copies of one validated config, its spaces and the
     preallocated arrays Rust writes into: the common core of the Gymnasium vector env and
@@ -173,12 +184,7 @@ class VortexVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
-        seeds = seed_list(seed, self.num_envs)
-        options = dict(options or {})
-        mask = reset_mask_of(options, self.num_envs)
-        first = seeds[0] if mask is None else None
-        if first is not None:
-            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(first)
+        seeds, mask, options = reset_arguments(self, seed, options)
         self.core.reset(
             self._buf.obs,
             seeds,
