@@ -17,7 +17,7 @@
 //! [`FlowModel::velocity`] ([`shape_update`]).
 
 use super::grid::{GridAxis, stride, unravel_iter};
-use super::map_search::{RowHint, SkipTest};
+use super::map_search::{Dormancy, RowHint, SkipTest};
 use super::rankine_kernel::RankineKernel;
 use super::{FilterConfig, TwoLevel, clamp_log};
 use crate::flow::{AmplitudeKernel, FlowModel, RankineVortex, Vec2};
@@ -71,6 +71,8 @@ pub(super) struct AmpCore {
     pub(super) v_abs_max: f64,
     /// The row of `Ω'` of the last MAP found: where the next MAP search starts.
     pub(super) map_row: RowHint,
+    /// The chunks of rows the MAP search may leave unread (Rankine kernel only).
+    pub(super) dormancy: Dormancy,
     /// How `g` is computed.
     pub(super) kernel: Kernel,
 }
@@ -100,6 +102,8 @@ impl AmpCore {
             }
             _ => Kernel::Shape,
         };
+        // The bound behind dormant chunks needs `h ≤ 1`: the Rankine profile with `μ ≥ 0`.
+        let dormancy = Dormancy::new(outer * inner, v_abs_max, matches!(kernel, Kernel::Rankine(_)));
         Self {
             axis,
             outer,
@@ -112,6 +116,7 @@ impl AmpCore {
             window_ok,
             v_abs_max,
             map_row: RowHint::default(),
+            dormancy,
             kernel,
         }
     }
@@ -121,6 +126,7 @@ impl AmpCore {
         self.a.clear();
         self.b.clear();
         self.c = [0.0; 2];
+        self.dormancy.clear();
     }
 
     /// Eq. (25) on the accumulators: `C += Σ α̃ᵀ Σ⁻¹ α̃`, and `A`, `B` by the kernel, for
@@ -155,6 +161,8 @@ impl AmpCore {
                 measurements,
             ),
         }
+        let half_c = self.half_c();
+        self.dormancy.record(measurements, ivx, ivy, half_c);
     }
 
     /// Folds the block sums of `A`, `B`, `C` into their totals ([`TwoLevel::fold`]).

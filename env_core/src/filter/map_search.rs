@@ -7,13 +7,15 @@
 //!   using the concavity of `L(Ω', v) = −½ v² A + v B − ½ C` in the amplitude: the row of
 //!   `Ω'` of the last MAP ([`RowHint`]) is searched first, then only the rows that pass a
 //!   division-free bound on their peak `B²/2A` ([`SkipTest`], vectorised over chunks of
-//!   [`SKIP_CHUNK`] rows), each at a few nodes around `v* = B/A` ([`RowSearch`]). It
-//!   returns the same node as an argmax of the materialised log posterior with the same
-//!   tie-break, whatever row it starts from.
+//!   [`SKIP_CHUNK`] rows), each at a few nodes around `v* = B/A` ([`RowSearch`]). A chunk
+//!   whose rows were all far below the best value when last tested is not even read
+//!   ([`Dormancy`]: the log-likelihood increments of eq. (24) are never positive, so a
+//!   row's bound stays valid across updates). It returns the same node as an argmax of
+//!   the materialised log posterior with the same tie-break, whatever row it starts from.
 
 use super::amplitude::{AmpCore, amp_log};
 use super::{LOG_FLOOR, TwoLevel, clamp_log};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
 /// A row index remembered across MAP searches (`&self`), only ever a starting point: the
 /// search returns the same node whatever it holds. Relaxed atomic, so the filter stays
@@ -63,11 +65,18 @@ impl AmpCore {
         let seed = c.map_row.0.load(Ordering::Relaxed).min(n_rows - 1);
         let (mut best, mut best_l) = row_max(seed);
         let mut test = SkipTest::new(best_l, half_c, c.v_abs_max);
+        let dormancy = &c.dormancy;
+        let mut asleep_below = dormancy.threshold(best_l);
         let (at, ab) = (&c.a.total[..], &c.a.block[..]);
         let (bt, bb) = (&c.b.total[..n_rows], &c.b.block[..n_rows]);
         let mut lo = 0;
-        while lo < n_rows {
+        for bound in &dormancy.bounds[..n_rows.div_ceil(SKIP_CHUNK)] {
             let hi = (lo + SKIP_CHUNK).min(n_rows);
+            // A dormant chunk: every computed value of its rows is below `best_l`.
+            if f64::from_bits(bound.load(Ordering::Relaxed)) < asleep_below {
+                lo = hi;
+                continue;
+            }
             // Branch-free test of a whole chunk first: nearly all chunks are skipped.
             let all_skip = if hi - lo == SKIP_CHUNK {
                 let chunk = |x| chunk_at(x, lo);
@@ -85,8 +94,22 @@ impl AmpCore {
                         best = flat;
                         best_l = l;
                         test = SkipTest::new(best_l, half_c, c.v_abs_max);
+                        asleep_below = dormancy.threshold(best_l);
                     }
                 }
+            }
+            // Only a chunk below the best can fall asleep: the others hold a row within
+            // the margin of it, so their bound is not worth its divisions.
+            if dormancy.enabled && all_skip {
+                let b = if hi - lo == SKIP_CHUNK {
+                    let chunk = |x| chunk_at(x, lo);
+                    chunk_bound(chunk(at), chunk(ab), chunk(bt), chunk(bb), c.v_abs_max)
+                } else {
+                    (lo..hi).fold(f64::NEG_INFINITY, |m, j| {
+                        m.max(row_bound(at[j] + ab[j], bt[j] + bb[j], c.v_abs_max))
+                    })
+                };
+                bound.store(finish_bound(b, half_c).to_bits(), Ordering::Relaxed);
             }
             lo = hi;
         }
@@ -160,6 +183,131 @@ impl SkipTest {
         }
         all
     }
+}
+
+/// Which chunks of [`SKIP_CHUNK`] rows the MAP search may leave unread, and why that is
+/// exact (for the Rankine kernel, whose profile `h ≤ 1`).
+///
+/// Each update adds to every node's `L = −½v²A + vB − ½C` the log-likelihood (24) of the
+/// step, `Σₖ −½ (v gₖ − α̃ₖ)ᵀ Σ⁻¹ (v gₖ − α̃ₖ)`, which is never positive (the increments
+/// `gᵀΣ⁻¹g`, `gᵀΣ⁻¹α̃`, `α̃ᵀΣ⁻¹α̃` of one measurement satisfy Cauchy–Schwarz). So an upper
+/// bound on a row's values, taken when the chunk was last tested (the peak `B²/2A − ½C`
+/// plus a rounding margin, [`row_bound`], [`finish_bound`]), bounds its values at every
+/// later update, up to the rounding of the accumulated sums. That rounding is at most a few
+/// ε times `S = v_m Σ|c| + ½v_m² Σ w + ½C` per update (with `h ≤ 1`, every `|B| ≤ Σ|c|`
+/// and `A ≤ Σ w` over all measurements so far, `|cₖ| ≤ |α̃ₓ|/σₓ² + |α̃ᵧ|/σᵧ²`,
+/// `wₖ ≤ max 1/σ²`); the margin [`Dormancy::threshold`] subtracts is
+/// `(1e-8 + 1e-13 n_updates) S`, orders of magnitude above it. A chunk whose bound is below
+/// `best − margin` holds no row that can reach or tie the best value: skipping it returns
+/// the same node. Only the update path maintains `S` ([`Dormancy::record`]); a chunk bound
+/// is `+∞` (always tested) until the chunk is first tested, and after [`Dormancy::clear`].
+#[derive(Debug)]
+pub(super) struct Dormancy {
+    /// Whether the kernel's `h ≤ 1` bound holds (the Rankine kernel).
+    pub(super) enabled: bool,
+    /// One bound per chunk (`f64` bits, relaxed atomics: the filter stays `Sync`; any
+    /// stored value is a valid bound of the current state).
+    bounds: Vec<AtomicU64>,
+    /// `Σ (|α̃ₓ|/σₓ² + |α̃ᵧ|/σᵧ²)` and `Σ max(1/σₓ², 1/σᵧ²)` over every measurement since
+    /// the prior, `½C` is the core's.
+    sum_c: f64,
+    sum_w: f64,
+    /// `v_m = max |v|` and `½C`, as of the last record.
+    v_abs_max: f64,
+    half_c: f64,
+    /// Updates since the prior.
+    updates: u64,
+}
+
+impl Clone for Dormancy {
+    fn clone(&self) -> Self {
+        Self {
+            bounds: self.bounds.iter().map(|b| AtomicU64::new(b.load(Ordering::Relaxed))).collect(),
+            ..*self
+        }
+    }
+}
+
+impl Dormancy {
+    pub(super) fn new(n_rows: usize, v_abs_max: f64, enabled: bool) -> Self {
+        let inf = f64::INFINITY.to_bits();
+        Self {
+            enabled,
+            bounds: (0..n_rows.div_ceil(SKIP_CHUNK)).map(|_| AtomicU64::new(inf)).collect(),
+            sum_c: 0.0,
+            sum_w: 0.0,
+            v_abs_max,
+            half_c: 0.0,
+            updates: 0,
+        }
+    }
+
+    /// Back to the prior: every chunk tested again.
+    pub(super) fn clear(&mut self) {
+        for b in &mut self.bounds {
+            *b.get_mut() = f64::INFINITY.to_bits();
+        }
+        self.sum_c = 0.0;
+        self.sum_w = 0.0;
+        self.half_c = 0.0;
+        self.updates = 0;
+    }
+
+    /// Accounts for one update with `measurements` (`x, y` per vehicle), `1/σ²` = `ivx`,
+    /// `ivy`, after which `½C` is `half_c`.
+    pub(super) fn record(&mut self, measurements: &[f64], ivx: f64, ivy: f64, half_c: f64) {
+        let w = ivx.max(ivy);
+        for m in measurements.chunks_exact(2) {
+            self.sum_c += m[0].abs() * ivx + m[1].abs() * ivy;
+            self.sum_w += w;
+        }
+        self.half_c = half_c;
+        self.updates += 1;
+    }
+
+    /// The value below which a chunk bound proves the chunk cannot reach or tie `best` (a
+    /// computed value of the current state): `best − margin`, or `−∞` (test every chunk).
+    #[inline]
+    fn threshold(&self, best: f64) -> f64 {
+        let vm = self.v_abs_max;
+        let scale = vm * self.sum_c + 0.5 * (vm * vm) * self.sum_w + self.half_c.abs();
+        let margin = (1e-8 + 1e-13 * self.updates as f64) * scale + 1e-12 * best.abs() + 1e-300;
+        let t = best - margin;
+        if self.enabled && best > LOG_FLOOR && t.is_finite() { t } else { f64::NEG_INFINITY }
+    }
+}
+
+/// Upper bound of a row's peak `B²/2A` with margins for every rounding of its computed
+/// values (`+∞` when `A ≤ 0`, a sum is not finite, or the peak overflows).
+#[inline(always)]
+fn row_bound(a: f64, b: f64, vm: f64) -> f64 {
+    let p = (b * b) / (a + a);
+    let u = p * (1.0 + 1e-12) + 1e-12 * (vm * b.abs() + 0.5 * (vm * vm) * a);
+    if a > 0.0 && u < f64::INFINITY { u } else { f64::INFINITY }
+}
+
+/// The largest [`row_bound`] of a chunk (a fixed trip count the compiler vectorises).
+#[inline(always)]
+fn chunk_bound(
+    at: &[f64; SKIP_CHUNK],
+    ab: &[f64; SKIP_CHUNK],
+    bt: &[f64; SKIP_CHUNK],
+    bb: &[f64; SKIP_CHUNK],
+    vm: f64,
+) -> f64 {
+    let mut m = f64::NEG_INFINITY;
+    for i in 0..SKIP_CHUNK {
+        m = m.max(row_bound(at[i] + ab[i], bt[i] + bb[i], vm));
+    }
+    m
+}
+
+/// A chunk's bound on its computed values from its largest [`row_bound`]: `peak − ½C`
+/// plus a margin for `½C`.
+#[inline]
+fn finish_bound(peak: f64, half_c: f64) -> f64 {
+    let b = peak - half_c + 1e-12 * (half_c.abs() + peak.abs());
+    if b.is_finite() { b } else { f64::INFINITY }
 }
 
 /// The per-row MAP search of the amplitude path over the amplitude nodes `v`.
@@ -259,6 +407,49 @@ mod tests {
                 0..n,
             )
         })
+    }
+
+    /// A mission-like run on the default 50³ grid (truth `(30, 0.7, 0.6)`, five vehicles
+    /// circling at ρ = 30, R = 10, noisy measurements): the MAP search equals the full-grid
+    /// argmax after every update, and most chunks are dormant once the posterior is sharp
+    /// (so the test exercises the dormant path, not only the full one).
+    #[test]
+    fn dormant_chunks_keep_the_map_on_a_mission_run() {
+        use crate::filter::GridFilter;
+        use crate::flow::{FlowModel, Vec2};
+        use rand::SeedableRng;
+        let mut filter = GridFilter::new(RankineVortex, &FilterConfig::default()).unwrap();
+        let mut rng = crate::Rng::seed_from_u64(3);
+        let truth = [30.0, 0.7, 0.6];
+        let mut raw = vec![0.0; filter.len()];
+        let (mut positions, mut meas) = (vec![Vec2::zeros(); 5], vec![0.0; 10]);
+        let mut asleep_at_end = 0;
+        for t in 0..600 {
+            for (k, p) in positions.iter_mut().enumerate() {
+                let a = 0.01 * t as f64 + k as f64 * std::f64::consts::TAU / 5.0;
+                *p = Vec2::new(10.0 * a.cos(), 30.0 + 10.0 * a.sin());
+                let f = RankineVortex.velocity(&truth, *p);
+                meas[2 * k] = f.x + 0.1 * crate::env::standard_normal(&mut rng);
+                meas[2 * k + 1] = f.y + 0.1 * crate::env::standard_normal(&mut rng);
+            }
+            filter.update(&positions, &meas).unwrap();
+            let got = filter.map_index();
+            filter.raw_log_posterior_into(&mut raw);
+            let want = (0..raw.len()).fold(0, |b, i| if raw[i] > raw[b] { i } else { b });
+            assert_eq!(got, want, "update {t}");
+            if let crate::filter::Core::Amplitude(c) = &filter.core {
+                let best = raw[want];
+                let th = c.dormancy.threshold(best);
+                asleep_at_end = c
+                    .dormancy
+                    .bounds
+                    .iter()
+                    .filter(|b| f64::from_bits(b.load(Ordering::Relaxed)) < th)
+                    .count();
+            }
+        }
+        let chunks = 2500usize.div_ceil(SKIP_CHUNK);
+        assert!(asleep_at_end * 2 > chunks, "{asleep_at_end} of {chunks} chunks dormant");
     }
 
     proptest! {
