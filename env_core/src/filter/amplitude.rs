@@ -209,7 +209,18 @@ impl AmpCore {
     /// its nodes are written as 0 without evaluation. Adding those zeros leaves both sums
     /// unchanged, so the result is bit-identical to the full pass. No skip when `max` is
     /// so large that `max − t` is not about 1000 (then every row is evaluated).
-    pub(super) fn exp_mass_into(&self, v: &[f64], max: f64, out: &mut [f64]) -> (f64, f64) {
+    ///
+    /// `zero[o]` is set when the whole span `o` of the outer axes (`n_a · inner`
+    /// consecutive nodes) was written as 0 that way, so that the summary can skip it.
+    pub(super) fn exp_mass_into(
+        &self,
+        v: &[f64],
+        max: f64,
+        out: &mut [f64],
+        zero: &mut Vec<bool>,
+    ) -> (f64, f64) {
+        zero.clear();
+        zero.resize(self.outer, false);
         let nv = v.len();
         let inner = self.inner;
         let half_c = self.half_c();
@@ -227,6 +238,7 @@ impl AmpCore {
             let block = &mut out[o * nv * inner..(o + 1) * nv * inner];
             if !any {
                 block.fill(0.0);
+                zero[o] = true;
                 continue;
             }
             for (iv, &vv) in v.iter().enumerate() {

@@ -57,13 +57,17 @@ impl GridFilter {
         // One pass: e = exp(L − max), S = Σ e, T = Σ e (L − max); p = e / S and
         // H = −Σ p ln p = ln S − T / S. The amplitude path skips the rows far below the
         // MAP (bit-identical: `AmpCore::exp_mass_into`).
+        // Spans of `span` consecutive nodes known to be all zero (amplitude path).
+        let mut zero = Vec::new();
+        let mut span = self.len;
         let (sum, weighted) = match &self.core {
             Core::Amplitude(c) => {
                 let v = &self.nodes[c.axis];
                 let iv = (map_index / c.inner) % v.len();
                 let j = (map_index / c.inner / v.len()) * c.inner + map_index % c.inner;
                 let max = amp_log(v[iv], c.a.get(j), c.b.get(j), c.half_c());
-                c.exp_mass_into(v, max, mass)
+                span = v.len() * c.inner;
+                c.exp_mass_into(v, max, mass, &mut zero)
             }
             Core::Generic { .. } => {
                 self.raw_log_posterior_into(mass);
@@ -79,9 +83,18 @@ impl GridFilter {
                 (sum, weighted)
             }
         };
+        // Whether nodes `[lo, lo + n)` lie in one all-zero span: their mass is exactly 0,
+        // and adding exact zeros leaves every sum below unchanged (bit-identical).
+        let is_zero = |lo: usize, n: usize| {
+            n > 0 && n <= span && lo / span == (lo + n - 1) / span && zero.get(lo / span) == Some(&true)
+        };
         let inv = 1.0 / sum;
-        for p in mass.iter_mut() {
-            *p *= inv;
+        for (k, block) in mass.chunks_mut(span).enumerate() {
+            if !is_zero(k * span, block.len()) {
+                for p in block {
+                    *p *= inv;
+                }
+            }
         }
         let entropy = sum.ln() - weighted * inv;
         let m = self.shape.len();
@@ -94,9 +107,18 @@ impl GridFilter {
             marg.resize(n, 0.0);
             // Bin i of axis d sums the chunks k ≡ i (mod n) in increasing k, as
             // `marg[k % n] += Σ chunk_k` does, without a division per chunk.
-            for block in mass.chunks_exact(n * inner) {
-                for (mi, chunk) in marg.iter_mut().zip(block.chunks_exact(inner)) {
-                    *mi += chunk.iter().sum::<f64>();
+            // Spans of zero mass skipped whole (a block, or a chunk of one).
+            for (kb, block) in mass.chunks_exact(n * inner).enumerate() {
+                let lo = kb * n * inner;
+                if is_zero(lo, n * inner) {
+                    continue;
+                }
+                // (Short chunks are summed without the test, which would cost more.)
+                let check = inner >= 8 && span < self.len;
+                for (i, (mi, chunk)) in marg.iter_mut().zip(block.chunks_exact(inner)).enumerate() {
+                    if !(check && is_zero(lo + i * inner, inner)) {
+                        *mi += chunk.iter().sum::<f64>();
+                    }
                 }
             }
         }
