@@ -47,9 +47,9 @@ pub(super) struct RankineKernel {
     /// `μ` nodes `μ_l` and their spacing `dμ`.
     mu: Vec<f64>,
     dmu: f64,
-    /// `Q_jl = r_j^(μ_l)` and `Q_jl²`, row-major over `(j, l)`.
+    /// `Q_jl = r_j^(μ_l)`, row-major over `(j, l)` (`Q_jl²` is formed as `Q_jl · Q_jl`
+    /// where it is used).
     pow_r: Vec<f64>,
-    pow_r2: Vec<f64>,
     /// Whether every `Q_jl` is inside [`FACTOR_RANGE`].
     factored: bool,
     /// Scratch, grown to the largest fleet seen (no allocation once it has been seen):
@@ -73,7 +73,6 @@ impl RankineKernel {
             inv_r2: r_max.iter().map(|r| 1.0 / (r * r)).collect(),
             r_max: r_max.to_vec(),
             pow_rad: vec![0.0; mu.len()],
-            pow_r2: pow_r.iter().map(|q| q * q).collect(),
             mu,
             dmu,
             pow_r,
@@ -150,14 +149,19 @@ impl RankineKernel {
             let lo = (k + 1) * n_mu;
             if rad > r_min && ok {
                 self.fill_pow_rad(rad.ln());
-                ok = self.pow_rad.iter().all(|x| FACTOR_RANGE.contains(x));
+                // A fold rather than a short-circuiting `all`: one vectorised pass.
+                let (lo_f, hi_f) = (*FACTOR_RANGE.start(), *FACTOR_RANGE.end());
+                ok = self.pow_rad.iter().fold(true, |ok, &x| ok & (x >= lo_f) & (x <= hi_f));
                 let (done_w, next_w) = self.sum_wp.split_at_mut(lo);
                 let (done_c, next_c) = self.sum_cp.split_at_mut(lo);
                 let (prev_w, prev_c) = (&done_w[lo - n_mu..], &done_c[lo - n_mu..]);
-                for l in 0..n_mu {
-                    let p = self.pow_rad[l];
-                    next_w[l] = prev_w[l] + w * (p * p);
-                    next_c[l] = prev_c[l] + c * p;
+                let (next_w, next_c) = (&mut next_w[..n_mu], &mut next_c[..n_mu]);
+                // Zipped slices of one length: no bounds check, the compiler vectorises.
+                for ((((nw, nc), &pw), &pc), &p) in
+                    next_w.iter_mut().zip(next_c.iter_mut()).zip(prev_w).zip(prev_c).zip(&self.pow_rad)
+                {
+                    *nw = pw + w * (p * p);
+                    *nc = pc + c * p;
                 }
             } else {
                 self.sum_wp.copy_within(lo - n_mu..lo, lo);
@@ -192,10 +196,12 @@ impl RankineKernel {
                 continue;
             }
             let (sw, sc) = (&self.sum_wp[m * n_mu..(m + 1) * n_mu], &self.sum_cp[m * n_mu..(m + 1) * n_mu]);
-            let (q, q2) = (&self.pow_r[j * n_mu..(j + 1) * n_mu], &self.pow_r2[j * n_mu..(j + 1) * n_mu]);
-            for l in 0..n_mu {
-                arow[l] += q2[l] * sw[l] + ia;
-                brow[l] += q[l] * sc[l] + ib;
+            let q = &self.pow_r[j * n_mu..(j + 1) * n_mu];
+            // `Q²` as `q * q` here rather than loaded from a table (the same rounding as the
+            // table had, one memory stream less: this loop is bound by loads and stores).
+            for ((((a, b), &q), &sw), &sc) in arow.iter_mut().zip(brow.iter_mut()).zip(q).zip(sw).zip(sc) {
+                *a += (q * q) * sw + ia;
+                *b += q * sc + ib;
             }
         }
     }
