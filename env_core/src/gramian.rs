@@ -307,6 +307,43 @@ struct Slots {
 /// fly (memory `O(runs · output_dim + M²)`, nothing allocated per step).
 /// `cfg.control` is a property of closed-loop systems and is not read here.
 pub fn empirical_gramian<S: PerturbedSystem>(system: &S, cfg: &GramianConfig) -> Result<Gramian> {
+    let (plan, runs) = prepare(system, cfg)?;
+    lockstep(plan, runs)
+}
+
+/// Eq. (21) with every run stepped in lockstep, the products accumulated on the fly.
+fn lockstep<R: SystemRun>(plan: Plan, mut runs: Vec<R>) -> Result<Gramian> {
+    let mut acc = Accumulator::new(&plan);
+    let mut y = vec![0.0; plan.n_runs * plan.p];
+    for t in 0..=plan.steps {
+        if t > 0 {
+            runs.iter_mut().for_each(SystemRun::step);
+        }
+        for (run, out) in runs.iter_mut().zip(y.chunks_exact_mut(plan.p)) {
+            run.output_into(out);
+        }
+        acc.add(&plan, t, &y);
+    }
+    acc.finish(plan)
+}
+
+/// What eq. (21) needs besides the runs: sizes, perturbations and which run is which.
+struct Plan {
+    m: usize,
+    p: usize,
+    dt: f64,
+    steps: usize,
+    centring: Centring,
+    eps: Vec<f64>,
+    sides: Vec<Sides>,
+    slots: Vec<Slots>,
+    nominal_slot: Option<usize>,
+    n_runs: usize,
+}
+
+/// Checks `cfg` and `system`, chooses the perturbations and starts every run (in the order
+/// `+ε₀, −ε₀, +ε₁, …`, then the unperturbed one when needed), as [`empirical_gramian`].
+fn prepare<S: PerturbedSystem>(system: &S, cfg: &GramianConfig) -> Result<(Plan, Vec<S::Run>)> {
     cfg.validate().map_err(|e| e.in_field("gramian"))?;
     let dt = system.dt();
     if !(dt.is_finite() && dt > 0.0) {
@@ -377,30 +414,42 @@ pub fn empirical_gramian<S: PerturbedSystem>(system: &S, cfg: &GramianConfig) ->
     } else {
         None
     };
+    let plan =
+        Plan { m, p, dt, steps, centring: cfg.centring, eps, sides, slots, nominal_slot, n_runs: runs.len() };
+    Ok((plan, runs))
+}
 
-    // Working memory: outputs of every run, scaled differences, accumulator (upper triangle).
-    let n_runs = runs.len();
-    let mut y = vec![0.0; n_runs * p];
-    let layers = match cfg.centring {
-        Centring::Central => 1,
-        Centring::Nominal => 2,
-    };
-    let mut d = vec![0.0; layers * m * p];
-    let mut acc = vec![0.0; m * m];
-    // The nominal-centred form averages its two layers.
-    let layer_weight = 1.0 / layers as f64;
+/// The running sums of eq. (21) over the time grid: the scaled differences of the outputs
+/// at one grid point and the upper triangle of `W`. Fed the outputs of every run at
+/// `t = 0, 1, …, steps` in that order ([`Accumulator::add`]), whether the runs were stepped
+/// in lockstep or one by one: the same operations in the same order, so the same bits.
+struct Accumulator {
+    d: Vec<f64>,
+    acc: Vec<f64>,
+    layers: usize,
+}
 
-    for t in 0..=steps {
-        if t > 0 {
-            runs.iter_mut().for_each(SystemRun::step);
-        }
-        for (run, out) in runs.iter_mut().zip(y.chunks_exact_mut(p)) {
-            run.output_into(out);
-        }
+impl Accumulator {
+    fn new(plan: &Plan) -> Self {
+        let layers = match plan.centring {
+            Centring::Central => 1,
+            Centring::Nominal => 2,
+        };
+        Self { d: vec![0.0; layers * plan.m * plan.p], acc: vec![0.0; plan.m * plan.m], layers }
+    }
+
+    /// Adds grid point `t` with `y` the outputs of every run (`n_runs × p`, run-major).
+    fn add(&mut self, plan: &Plan, t: usize, y: &[f64]) {
+        let (m, p, steps, dt) = (plan.m, plan.p, plan.steps, plan.dt);
+        let (eps, slots, nominal_slot) = (&plan.eps, &plan.slots, plan.nominal_slot);
+        let Self { d, acc, layers } = self;
+        let layers = *layers;
+        // The nominal-centred form averages its two layers.
+        let layer_weight = 1.0 / layers as f64;
         let row = |slot: usize| &y[slot * p..(slot + 1) * p];
         for i in 0..m {
             let (e, s) = (eps[i], slots[i]);
-            match cfg.centring {
+            match plan.centring {
                 Centring::Central => {
                     let di = &mut d[i * p..(i + 1) * p];
                     match (s.plus, s.minus, nominal_slot) {
@@ -445,9 +494,22 @@ pub fn empirical_gramian<S: PerturbedSystem>(system: &S, cfg: &GramianConfig) ->
         }
     }
 
-    let w = DMatrix::from_fn(m, m, |i, j| if i <= j { acc[i * m + j] } else { acc[j * m + i] });
-    let metrics = GramianMetrics::from_matrix(&w)?;
-    Ok(Gramian { w, eps, sides, steps, horizon: steps as f64 * dt, runs: n_runs, metrics })
+    /// `W` from the sums, and its metrics.
+    fn finish(self, plan: Plan) -> Result<Gramian> {
+        let (m, acc) = (plan.m, &self.acc);
+        let w = DMatrix::from_fn(m, m, |i, j| if i <= j { acc[i * m + j] } else { acc[j * m + i] });
+        let metrics = GramianMetrics::from_matrix(&w)?;
+        let (steps, dt) = (plan.steps, plan.dt);
+        Ok(Gramian {
+            w,
+            eps: plan.eps,
+            sides: plan.sides,
+            steps,
+            horizon: steps as f64 * dt,
+            runs: plan.n_runs,
+            metrics,
+        })
+    }
 }
 
 /// `out = scale · (a − b)`.
@@ -594,34 +656,118 @@ impl<F: FlowModel + Clone> PerturbedSystem for ClosedLoopSystem<F> {
 }
 
 /// The gramian of every candidate formation `(ρ, R)` (length) for the closed loop `system`
-/// from its current states: Table 1's sweep. Candidates are evaluated in parallel (rayon);
-/// the result `k` belongs to `candidates[k]`. A bad candidate gives an error naming it.
-pub fn sweep_formations<F: FlowModel + Clone>(
+/// from its current states: Table 1's sweep. Every (candidate, run) pair is a task of its
+/// own on rayon's pool ([`sweep_systems`]); the result `k` belongs to `candidates[k]`,
+/// bit-identical to [`empirical_gramian`] of that candidate whatever the number of threads.
+/// A bad candidate gives an error naming it.
+pub fn sweep_formations<F: FlowModel + Clone + Send + Sync>(
     system: &ClosedLoopSystem<F>,
     candidates: &[(f64, f64)],
     cfg: &GramianConfig,
 ) -> Vec<Result<Gramian>> {
-    candidates
-        .par_iter()
+    let systems = candidates
+        .iter()
         .enumerate()
         .map(|(k, &(rho, radius))| {
             let mut sys = system.clone();
             sys.set_formation(rho, radius).map_err(|e| e.in_field(&format!("candidates[{k}]")))?;
-            empirical_gramian(&sys, cfg)
+            Ok(sys)
         })
-        .collect()
+        .collect();
+    sweep_systems(systems, cfg, SPLIT_MAX_VALUES)
 }
 
-/// The gramian of the system `build(item)` for every item, in parallel (rayon); the result
-/// `k` belongs to `items[k]`. For sweeps whose candidates differ in more than the formation
-/// (e.g. Fig. 3, where each candidate starts its vehicle on its own circle).
+/// The gramian of the system `build(item)` for every item, in parallel (rayon, one task per
+/// (item, run) pair as [`sweep_formations`]); the result `k` belongs to `items[k]`. For
+/// sweeps whose candidates differ in more than the formation (e.g. Fig. 3, where each
+/// candidate starts its vehicle on its own circle).
 pub fn sweep_with<T, S, B>(items: &[T], build: B, cfg: &GramianConfig) -> Vec<Result<Gramian>>
 where
     T: Sync,
-    S: PerturbedSystem,
+    S: PerturbedSystem + Send,
+    S::Run: Send,
     B: Fn(&T) -> Result<S> + Sync,
 {
-    items.par_iter().map(|item| empirical_gramian(&build(item)?, cfg)).collect()
+    sweep_systems(items.par_iter().map(|item| build(item)).collect(), cfg, SPLIT_MAX_VALUES)
+}
+
+/// Most output values a sweep stores to split its runs into tasks (`2²²` `f64`, 32 MiB;
+/// Table 1's sweep stores 41 × 6 × 501 × 10 ≈ 1.2 M). Beyond it every system runs its
+/// runs in lockstep in one task, storing nothing.
+const SPLIT_MAX_VALUES: usize = 1 << 22;
+
+/// [`empirical_gramian`] of every system, in parallel over every (system, run) pair (at
+/// most `max_values` stored outputs; else one lockstep task per system).
+///
+/// Each run is simulated on its own (a task of rayon's pool) into its output trajectory;
+/// then each system's products are accumulated from the trajectories, grid point by grid
+/// point, by the same [`Accumulator`] as the lockstep pass: the same floating-point
+/// operations in the same order, so each result is bit-identical to [`empirical_gramian`]
+/// and independent of the number of threads (results are collected in order). 246 tasks
+/// of one run rather than 41 of six keep every core busy to the end of the sweep.
+fn sweep_systems<S>(systems: Vec<Result<S>>, cfg: &GramianConfig, max_values: usize) -> Vec<Result<Gramian>>
+where
+    S: PerturbedSystem + Send,
+    S::Run: Send,
+{
+    let prepared: Vec<Result<(Plan, Vec<S::Run>)>> =
+        systems.into_par_iter().map(|s| s.and_then(|s| prepare(&s, cfg))).collect();
+    let values: usize =
+        prepared.iter().flatten().map(|(plan, _)| plan.n_runs * (plan.steps + 1) * plan.p).sum();
+    if values > max_values {
+        return prepared.into_par_iter().map(|r| r.and_then(|(plan, runs)| lockstep(plan, runs))).collect();
+    }
+    // One task per run, in system order then run order.
+    let mut plans = Vec::with_capacity(prepared.len());
+    let mut tasks = Vec::new();
+    for r in prepared {
+        plans.push(r.map(|(plan, runs)| {
+            tasks.extend(runs.into_iter().map(|run| (run, plan.steps, plan.p)));
+            plan
+        }));
+    }
+    let trajectories: Vec<Vec<f64>> =
+        tasks.into_par_iter().map(|(run, steps, p)| trajectory(run, steps, p)).collect();
+    // Each system's trajectories, in order.
+    let mut rest = trajectories.into_iter();
+    let jobs: Vec<Result<(Plan, Vec<Vec<f64>>)>> = plans
+        .into_iter()
+        .map(|r| {
+            r.map(|plan| {
+                let runs = rest.by_ref().take(plan.n_runs).collect();
+                (plan, runs)
+            })
+        })
+        .collect();
+    jobs.into_par_iter().map(|r| r.and_then(|(plan, runs)| from_trajectories(plan, &runs))).collect()
+}
+
+/// The outputs of `run` at `t = 0, 1, …, steps` (`(steps + 1) × p`, time-major): what the
+/// lockstep pass reads from the run, in the same order of calls.
+fn trajectory<R: SystemRun>(mut run: R, steps: usize, p: usize) -> Vec<f64> {
+    let mut out = vec![0.0; (steps + 1) * p];
+    for (t, y) in out.chunks_exact_mut(p).enumerate() {
+        if t > 0 {
+            run.step();
+        }
+        run.output_into(y);
+    }
+    out
+}
+
+/// Eq. (21) from the stored trajectories of every run (in run order), grid point by grid
+/// point as [`lockstep`].
+fn from_trajectories(plan: Plan, runs: &[Vec<f64>]) -> Result<Gramian> {
+    let p = plan.p;
+    let mut acc = Accumulator::new(&plan);
+    let mut y = vec![0.0; plan.n_runs * p];
+    for t in 0..=plan.steps {
+        for (row, traj) in y.chunks_exact_mut(p).zip(runs) {
+            row.copy_from_slice(&traj[t * p..(t + 1) * p]);
+        }
+        acc.add(&plan, t, &y);
+    }
+    acc.finish(plan)
 }
 
 /// Index of the smallest finite `ξ` (ties: the first), `None` when every `ξ` is infinite
@@ -634,4 +780,60 @@ pub fn argmin_xi(xis: impl IntoIterator<Item = f64>) -> Option<usize> {
         }
     }
     best.map(|(k, _)| k)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flow::{AnyFlow, RankineVortex};
+
+    /// One vehicle on the circle `(0, ρ)`, `R = 10`, in the flow `omega` (Fig. 3 setting).
+    fn circle(rho: f64, omega: &[f64]) -> Result<ClosedLoopSystem<AnyFlow>> {
+        let formation = FormationConfig { rho, radius: 10.0, ..Default::default() };
+        let angles = [-std::f64::consts::FRAC_PI_2, 0.3];
+        let dynamics = DynamicsConfig::default();
+        ClosedLoopSystem::on_circle(
+            AnyFlow::Rankine(RankineVortex),
+            omega,
+            &formation,
+            dynamics,
+            &angles,
+            ControlFlow::Estimate,
+        )
+    }
+
+    /// The split sweep (one task per run, trajectories stored), the lockstep sweep and
+    /// `empirical_gramian` one by one give the same bits, on 1 and 3 threads, with an error
+    /// kept in its place, for both centrings and a one-sided parameter (`μ = 0`).
+    #[test]
+    fn split_sweep_is_bit_identical_to_lockstep_on_any_thread_count() {
+        let omegas = [[30.0, 0.7, 0.6], [30.0, 0.7, 0.0]];
+        let items: Vec<(f64, usize)> = vec![(0.0, 0), (25.0, 0), (-1.0, 0), (45.0, 1), (60.0, 0)];
+        let build = |&(rho, o): &(f64, usize)| {
+            if rho < 0.0 { Err(Error::config("rho", rho, "[0, +inf)")) } else { circle(rho, &omegas[o]) }
+        };
+        for centring in [Centring::Central, Centring::Nominal] {
+            let cfg = GramianConfig { horizon: 12.0, centring, ..Default::default() };
+            let want: Vec<Option<Vec<u64>>> = items
+                .iter()
+                .map(|it| {
+                    build(it)
+                        .ok()
+                        .map(|s| empirical_gramian(&s, &cfg).unwrap().w.iter().map(|x| x.to_bits()).collect())
+                })
+                .collect();
+            for threads in [1, 3] {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                for cap in [0, SPLIT_MAX_VALUES] {
+                    let got = pool.install(|| sweep_systems(items.iter().map(build).collect(), &cfg, cap));
+                    let got: Vec<Option<Vec<u64>>> = got
+                        .into_iter()
+                        .map(|r| r.ok().map(|g| g.w.iter().map(|x| x.to_bits()).collect()))
+                        .collect();
+                    assert_eq!(got, want, "{centring:?}, {threads} threads, cap {cap}");
+                }
+            }
+            assert!(want[2].is_none() && want.iter().filter(|w| w.is_some()).count() == 4);
+        }
+    }
 }
