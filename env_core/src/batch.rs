@@ -27,6 +27,13 @@
 //!   (before any env moves); the caller resets the ended ones with [`Batch::reset_envs`]
 //!   and a mask (Gymnasium's `AutoresetMode.DISABLED` with `options={"reset_mask": ...}`).
 //!
+//! # Threads
+//! The pool is used only when the work of a call is worth the hand-off: a batch of one env
+//! or on one thread, or whose envs' steps have recently cost less than
+//! [`PARALLEL_MIN_WORK`] in total (a running estimate from the wall time of the last calls,
+//! [`Batch::step`]), steps on the calling thread. The results are the same either way
+//! (each env is independent); only the speed differs.
+//!
 //! # Seeding
 //! [`Batch::reset`] with seed `s` seeds env `i` with `s + i`; [`Batch::reset_envs`] takes
 //! one seed (or none) per env. Autoresets continue each env's own stream, so env `i`
@@ -40,6 +47,12 @@ use serde::{Deserialize, Serialize};
 
 /// Largest thread pool a batch accepts (0 means one thread per core).
 pub const MAX_THREADS: usize = 1024;
+
+/// Smallest estimated work of one [`Batch::step`] call (the sum of its envs' steps, CPU
+/// time) worth handing to the pool: 200 µs. Waking idle pool workers and collecting the
+/// results costs tens of µs (more on a loaded machine), so a batch of cheap steps (short
+/// segments, small grids) runs faster on the calling thread.
+pub const PARALLEL_MIN_WORK: std::time::Duration = std::time::Duration::from_micros(200);
 
 /// When an ended env of a batch is reset.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -124,6 +137,9 @@ pub struct Batch {
     obs_dim: usize,
     autoreset: AutoReset,
     pool: rayon::ThreadPool,
+    /// Running estimate of one env step's CPU time (s), from the last calls of
+    /// [`Batch::step`]; `None` before the first one (which uses the pool).
+    step_cost: Option<f64>,
 }
 
 impl std::fmt::Debug for Batch {
@@ -184,12 +200,20 @@ impl Batch {
             obs_dim,
             autoreset,
             pool,
+            step_cost: None,
         })
     }
 
     /// `n` copies of one config.
     pub fn uniform(config: EnvConfig, n: usize, threads: usize, autoreset: AutoReset) -> Result<Self> {
         Self::new(vec![config; n], threads, autoreset)
+    }
+
+    /// The running estimate of one env step's CPU time from the last calls of
+    /// [`Batch::step`] (`None` before the first): below [`PARALLEL_MIN_WORK`] for the whole
+    /// batch, calls step on the calling thread (module docs, Threads).
+    pub fn step_cost(&self) -> Option<std::time::Duration> {
+        self.step_cost.map(std::time::Duration::from_secs_f64)
     }
 
     /// Number of envs.
@@ -328,8 +352,36 @@ impl Batch {
         }
         let d = self.obs_dim;
         let mode = self.autoreset;
+        let threads = self.pool.current_num_threads();
+        // The work of this call, estimated from the last ones (module docs, Threads).
+        let small = self.step_cost.is_some_and(|c| c * (n as f64) < PARALLEL_MIN_WORK.as_secs_f64());
+        let serial = n == 1 || threads == 1 || small;
+        let start = std::time::Instant::now();
+        let result = self.step_envs(serial, mode, d, actions, obs, rewards, terminated, truncated);
+        // CPU time per env step: the wall time, times the threads busy when parallel.
+        let busy = if serial { 1 } else { threads.min(n) };
+        let cost = start.elapsed().as_secs_f64() * busy as f64 / n as f64;
+        self.step_cost = Some(self.step_cost.map_or(cost, |c| 0.75 * c + 0.25 * cost));
+        result
+    }
+
+    /// The stepping part of [`Batch::step`] (inputs checked), on the calling thread or on
+    /// the pool.
+    #[allow(clippy::too_many_arguments)]
+    fn step_envs(
+        &mut self,
+        serial: bool,
+        mode: AutoReset,
+        d: usize,
+        actions: &[f64],
+        obs: &mut [f32],
+        rewards: &mut [f64],
+        terminated: &mut [bool],
+        truncated: &mut [bool],
+    ) -> Result<()> {
+        let n = self.envs.len();
         let Self { envs, slots, final_obs, pool, .. } = self;
-        if n == 1 || pool.current_num_threads() == 1 {
+        if serial {
             // On the calling thread: a hand-off to an idle pool worker costs more than a
             // small env's step (tens of µs of wake-up) and gains nothing.
             let mut first_err = None;

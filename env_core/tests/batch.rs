@@ -96,6 +96,40 @@ fn env_i_of_a_batch_equals_a_lone_env_seeded_s_plus_i() {
     }
 }
 
+/// A batch of cheap steps (one dt per decision, a 6³ grid) soon steps on the calling
+/// thread (its estimated work is below `PARALLEL_MIN_WORK`), and its envs still equal lone
+/// envs bit for bit across the switch from the pool.
+#[test]
+#[allow(clippy::needless_range_loop)]
+fn a_batch_of_cheap_steps_leaves_the_pool_and_still_equals_lone_envs() {
+    let mut cfg = EnvConfig::paper();
+    cfg.t_opt = cfg.dynamics.dt;
+    cfg.t_final = 20.0 * cfg.dynamics.dt;
+    for axis in &mut cfg.filter.grid.axes {
+        axis.n = 6;
+    }
+    let (steps, seed, mode) = (30, 7, AutoReset::NextStep);
+    let mut batch = Batch::uniform(cfg.clone(), 4, 2, mode).unwrap();
+    assert_eq!(batch.step_cost(), None);
+    let (n, d) = (batch.len(), batch.obs_dim());
+    let mut obs = vec![0.0; n * d];
+    let (mut rew, mut term, mut trunc) = (vec![0.0; n], vec![false; n], vec![false; n]);
+    batch.reset(Some(seed), &mut obs).unwrap();
+    let lone: Vec<_> = (0..n).map(|i| lone_trace(cfg.clone(), seed + i as u64, i, steps, mode)).collect();
+    for t in 0..steps {
+        let actions: Vec<f64> = (0..n).flat_map(|i| action(i, t)).collect();
+        batch.step(&actions, &mut obs, &mut rew, &mut term, &mut trunc).unwrap();
+        for i in 0..n {
+            let (lo, lr, lt) = &lone[i][t];
+            assert_eq!(&obs[i * d..(i + 1) * d], &lo[..], "env {i} step {t}");
+            assert_eq!(rew[i].to_bits(), lr.to_bits(), "env {i} step {t}");
+            assert_eq!(term[i], *lt, "env {i} step {t}");
+        }
+    }
+    let cost = batch.step_cost().expect("estimated after a step");
+    assert!(cost * (n as u32) < env_core::batch::PARALLEL_MIN_WORK, "{cost:?} per env step");
+}
+
 #[test]
 fn a_nan_action_names_the_env_and_moves_no_env() {
     let mut batch = Batch::uniform(short(EnvConfig::paper()), 3, 2, AutoReset::NextStep).unwrap();
