@@ -688,7 +688,7 @@ where
     S::Run: Send,
     B: Fn(&T) -> Result<S> + Sync,
 {
-    sweep_systems(items.par_iter().map(|item| build(item)).collect(), cfg, SPLIT_MAX_VALUES)
+    sweep_systems(items.par_iter().map(&build).collect(), cfg, SPLIT_MAX_VALUES)
 }
 
 /// Most output values a sweep stores to split its runs into tasks (`2²²` `f64`, 32 MiB;
