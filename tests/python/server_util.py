@@ -33,17 +33,28 @@ def free_port() -> int:
 
 
 class Server:
-    """``env_server serve`` as a child process; ``stop()`` kills it."""
+    """``env_server serve`` as a child process; ``stop()`` kills it.
 
-    def __init__(self, *extra: str):
-        if not BINARY.exists():
+    ``namespace``: shared with other servers (default a fresh one); ``id``: the server id;
+    ``listen``: False for a server that only connects (``--mode client --connect ...``);
+    ``command``: the program (default the env_server binary; e.g. ``[python, -m,
+    vortex_gym.serve]``); ``extra``: more options (``--mode router --max-envs 0``...).
+    """
+
+    def __init__(self, *extra: str, namespace: str | None = None, id: str = "pysrv", listen: bool = True, command: list[str] | None = None):
+        if command is None and not BINARY.exists():
             pytest.fail(f"{BINARY} missing: build it with `cargo build --release -p env_server`")
-        self.namespace = f"py{os.getpid()}x{free_port()}"
-        self.id = "pysrv"
+        self.namespace = namespace or f"py{os.getpid()}x{free_port()}"
+        self.id = id
         for _ in range(4):
             self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-            args = ["serve", "--listen", self.endpoint, "--namespace", self.namespace, "--id", self.id]
-            self.proc = subprocess.Popen([str(BINARY), *args, *extra], stdout=subprocess.PIPE, text=True)
+            args = ["serve", "--namespace", self.namespace, "--id", self.id]
+            if listen:
+                args += ["--listen", self.endpoint]
+            prog = [str(BINARY)] if command is None else [*command]
+            if command is not None:
+                args = args[1:]  # python -m vortex_gym.serve takes the options only
+            self.proc = subprocess.Popen([*prog, *args, *extra], stdout=subprocess.PIPE, text=True)
             lines: queue.Queue[str] = queue.Queue()
             threading.Thread(target=lambda: [lines.put(x) for x in self.proc.stdout], daemon=True).start()
             try:
@@ -51,14 +62,19 @@ class Server:
             except queue.Empty:
                 self.stop()
                 pytest.fail("no ready line from env_server within 30 s")
+            if line.startswith("env_server ready: routing on "):
+                assert line.split()[-1] == self.endpoint, line
+                return
             if line.startswith("env_server ready: listening on "):
-                assert line.split()[4] == self.endpoint and line.split()[-1] == self.id, line
+                assert not listen or line.split()[4] == self.endpoint, line
+                assert line.split()[-1] == self.id, line
                 return
             self.stop()  # the port was taken meanwhile: try another
         pytest.fail("env_server did not start")
 
     def stop(self):
-        self.proc.kill()
+        if self.proc.poll() is None:
+            self.proc.kill()
         self.proc.wait(timeout=10)
 
 

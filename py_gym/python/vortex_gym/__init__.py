@@ -8,8 +8,10 @@ formation control and the empirical observability gramian. This package exposes 
   ``vortex_gym/VortexSamplingPaper-v0`` (the paper's Section IV mission) and
   ``vortex_gym/VortexSamplingHard-v0`` (the hard benchmark scenario);
 - :class:`VortexVectorEnv`, the native vector env behind
-  ``gymnasium.make_vec(id, n, vectorization_mode="vector_entry_point")``;
-- ``vortex_gym.sb3.VortexVecEnv``, a stable-baselines3 ``VecEnv``;
+  ``gymnasium.make_vec(id, n, vectorization_mode="vector_entry_point")``; with
+  ``endpoints=[...]`` there, :class:`vortex_gym.remote.RemoteVectorEnv`: the envs on
+  ``env_server`` processes (``vortex-gym serve``), spread over several;
+- ``vortex_gym.sb3.VortexVecEnv`` (``RemoteVecEnv`` on servers), stable-baselines3 ``VecEnv`` classes;
 - ``vortex_gym.baselines``: the paper's observability planner and simple policies.
 
 Every error is a :class:`VortexGymError` and also the matching built-in exception
@@ -59,6 +61,6 @@ for _id, _scenario in zip(ENV_IDS, ("random", "paper", "hard")):
         register(
             id=_id,
             entry_point="vortex_gym.envs:VortexSamplingEnv",
-            vector_entry_point="vortex_gym.vector:VortexVectorEnv",
+            vector_entry_point="vortex_gym.vector:make_vector_env",
             kwargs={"scenario": _scenario},
         )

@@ -20,6 +20,7 @@ them like trained agents::
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
@@ -43,11 +44,43 @@ def _find_core(env: Any) -> tuple[Any, Any]:
     raise _core.ConfigError("invalid `env`: allowed a vortex_gym env, vector env or SB3 VecEnv (possibly wrapped)")
 
 
-class BaselinePolicy:
-    """A Rust baseline policy acting on ``env``, with SB3's ``predict`` signature."""
+def _find_remote(env: Any) -> Any:
+    """The :class:`vortex_gym.remote.RemoteVectorEnv` behind ``env`` (unwrapping Gymnasium
+    and SB3 wrappers and :class:`vortex_gym.sb3.RemoteVecEnv`), or None."""
+    remote = sys.modules.get("vortex_gym.remote")
+    if remote is None:  # not imported: no remote env exists
+        return None
+    seen = 0
+    while env is not None and seen < 32:
+        if isinstance(env, remote.RemoteVectorEnv):
+            return env
+        env = getattr(env, "venv", None) or getattr(env, "env", None) or getattr(env, "unwrapped", None)
+        seen += 1
+    return None
 
-    def __init__(self, env: Any, core_policy: _core.Policy) -> None:
+
+class BaselinePolicy:
+    """A Rust baseline policy acting on ``env``, with SB3's ``predict`` signature.
+
+    On a remote env (:class:`vortex_gym.remote.RemoteVectorEnv`, or
+    :class:`vortex_gym.sb3.RemoteVecEnv`) the policy runs on the servers, next to the envs
+    (protocol op ``plan`` with ``spec``, one policy instance per env), and ``predict``
+    returns the actions it sent back: the same actions as the policy in this process on a
+    local env with the same seeds.
+    """
+
+    def __init__(self, env: Any, core_policy: _core.Policy, spec: str | None = None) -> None:
         self.core_policy = core_policy
+        self.spec = spec
+        self._remote = _find_remote(env)
+        if self._remote is not None:
+            if spec is None:
+                raise _core.ConfigError(
+                    f"invalid `env`: {type(self).__name__} with these settings has no policy spec a server can run "
+                    "(protocol v1 `plan` takes `planner`, `planner:METRIC`, `hysteresis:M`, `fixed:RHO,R`, `random:SEED`)"
+                )
+            self._core, self._owner = None, self._remote
+            return
         self._core, self._owner = _find_core(env)
 
     @property
@@ -80,6 +113,12 @@ class BaselinePolicy:
             obs = np.ascontiguousarray(np.asarray(observation, dtype=np.float32))
         except (TypeError, ValueError) as err:
             raise _core.VortexGymError(f"invalid `observation`: {err}") from None
+        if self._remote is not None:
+            n, d = self._remote.num_envs, self._remote.obs_dim
+            if obs.shape != (n, d):
+                raise _core.VortexGymError(f"invalid `observation`: shape {obs.shape}: allowed ({n}, {d})")
+            # The servers plan on each env's last observation, which is `observation`.
+            return self._remote.plan(self.spec, timeout=max(self._remote.timeout, 60.0)).astype(np.float32), None
         d = self._core.obs_dim
         if isinstance(self._core, _core.Env):
             if obs.shape == (1, d):
@@ -120,7 +159,10 @@ class ObservabilityPlanner(BaselinePolicy):
 
     def __init__(self, env: Any, **settings: Any) -> None:
         config = config_overrides(settings)
-        super().__init__(env, _core.Policy.planner(config))
+        metric = settings.get("metric", "xi")
+        # A server's `plan` takes the planner with its default settings and a metric.
+        spec = None if set(settings) - {"metric"} else ("planner" if metric == "xi" else f"planner:{metric}")
+        super().__init__(env, _core.Policy.planner(config), spec)
 
 
 class HysteresisPlanner(BaselinePolicy):
@@ -133,18 +175,21 @@ class HysteresisPlanner(BaselinePolicy):
         margin = float(margin)
         if not (margin >= 0.0 and margin != float("inf")):
             raise _core.ConfigError(f"invalid `margin` = {margin}: allowed [0, +inf) decades of xi")
-        super().__init__(env, _core.Policy.parse(f"hysteresis:{margin!r}"))
+        spec = f"hysteresis:{margin!r}"
+        super().__init__(env, _core.Policy.parse(spec), spec)
 
 
 class FixedPolicy(BaselinePolicy):
     """Always the formation ``(rho, radius)`` (physical units, inside the env's action bounds)."""
 
     def __init__(self, env: Any, rho: float = 30.0, radius: float = 10.0) -> None:
-        super().__init__(env, _core.Policy.fixed(float(rho), float(radius)))
+        rho, radius = float(rho), float(radius)
+        super().__init__(env, _core.Policy.fixed(rho, radius), f"fixed:{rho!r},{radius!r}")
 
 
 class RandomPolicy(BaselinePolicy):
     """Uniform random actions in ``[-1, 1]²``, reproducible from ``seed``."""
 
     def __init__(self, env: Any, seed: int = 0) -> None:
-        super().__init__(env, _core.Policy.random(check_seed(seed) or 0))
+        seed = check_seed(seed) or 0
+        super().__init__(env, _core.Policy.random(seed), f"random:{seed}")

@@ -1,20 +1,28 @@
-"""Environments on an ``env_server`` over Eclipse Zenoh: :class:`RemoteVectorEnv`.
+"""Environments on one or more ``env_server`` processes over Eclipse Zenoh: :class:`RemoteVectorEnv`.
 
 A pure-Python client of protocol v1 (``docs/protocol.md``) with ``eclipse-zenoh`` and
 ``msgpack``; the envs, and the baseline policies (:meth:`RemoteVectorEnv.plan`), run on the
-server. Start one with ``cargo run -p env_server --release -- serve`` (it listens on
-``tcp/127.0.0.1:7447``)::
+servers. Start servers with ``vortex-gym serve`` (or ``cargo run -p env_server --release --
+serve``; both listen on ``tcp/127.0.0.1:7447`` by default) and spread envs over them::
 
-    env = RemoteVectorEnv(4, connect="tcp/127.0.0.1:7447", t_final=600.0)
+    env = RemoteVectorEnv(num_envs=8, endpoints=["tcp/hostA:7447", "tcp/hostB:7447"], t_final=600.0)
     obs, infos = env.reset(seed=0)
     obs, rewards, terminated, truncated, infos = env.step(env.plan("planner"))
 
-Same semantics as :class:`vortex_gym.VortexVectorEnv` (seeding ``s + i``, ``reset_mask``,
-autoreset modes, the infos layout): the same seeds give bit-identical observations.
-Every request has a timeout (``timeout`` seconds): a server that does not answer, or is
-gone, raises :class:`vortex_gym.ServerError`; error replies raise the matching exception
-(``ConfigError``, ``ActionError``, ``EpisodeError``, ``NumericalError``, else
-``ServerError``).
+``endpoints`` are Zenoh endpoints: servers, or a router (one endpoint) behind which several
+servers serve. The envs are split into contiguous blocks, one batch per server (servers in
+the order of ``endpoints``, then by id), as evenly as possible; every request goes to all of
+them at once and the replies are joined in env order, so one step costs one round trip to
+the slowest server.
+
+Same semantics as :class:`vortex_gym.VortexVectorEnv` (seeding ``s + i`` over the whole
+vector, ``reset_mask``, autoreset modes, the infos layout): the same seeds give
+bit-identical observations, rewards and infos however the envs are split. Every request has
+a timeout (``timeout`` seconds): a server that does not answer, or is gone, raises
+:class:`vortex_gym.ServerError` naming the server and the envs it held (its ``lost``
+attribute maps server id -> env indices); the other servers keep their envs. Error replies
+raise the matching exception (``ConfigError``, ``ActionError``, ``EpisodeError``,
+``NumericalError``, else ``ServerError``).
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from __future__ import annotations
 import json
 import time
 import uuid
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -36,7 +45,7 @@ from .envs import _plain, options_json
 from .exceptions import ActionError, ConfigError, EpisodeError, NumericalError, ServerError
 from .vector import _MODES, _mode_of, _with_masks, reset_arguments
 
-__all__ = ["RemoteVectorEnv", "PROTOCOL_VERSION"]
+__all__ = ["RemoteVectorEnv", "PROTOCOL_VERSION", "discover"]
 
 #: The protocol version this client speaks.
 PROTOCOL_VERSION = 1
@@ -47,7 +56,7 @@ _ERRORS = {"config": ConfigError, "action": ActionError, "episode": EpisodeError
 def _zenoh_config(connect: Sequence[str], mode: str = "client") -> zenoh.Config:
     conf = zenoh.Config()
     conf.insert_json5("mode", f'"{mode}"')
-    conf.insert_json5("connect/endpoints", "[" + ",".join(f'"{e}"' for e in connect) + "]")
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("scouting/multicast/enabled", "false")
     return conf
 
@@ -64,14 +73,52 @@ def _infos(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     return out
 
 
-class RemoteVectorEnv(gym.vector.VectorEnv):
-    """``num_envs`` vortex-sampling envs hosted by an ``env_server`` (module docs).
+def _span(start: int, stop: int) -> str:
+    return f"env {start}" if stop - start == 1 else f"envs {start}..{stop - 1}"
 
-    Arguments: ``num_envs``; ``scenario`` (``paper``, ``random``) or ``config`` (a TOML file,
-    sent as text); ``autoreset_mode``; ``connect`` (a Zenoh endpoint or a list of them);
-    ``namespace``; ``server_id`` (None: the first server alive in the namespace);
-    ``timeout`` (seconds per request); ``threads`` (the server's threads for this batch;
-    None: its choice); any ``EnvConfig`` field as a keyword argument (sent as overrides).
+
+def discover(session: zenoh.Session, namespace: str, wait: float = 0.5) -> list[str]:
+    """The ids of the servers alive in ``namespace`` that ``session`` reaches (sorted)."""
+    ids = set()
+    for reply in session.liveliness().get(f"vortex/{namespace}/*/alive", timeout=wait):
+        if reply.ok is not None:
+            ids.add(str(reply.ok.key_expr).split("/")[-2])
+    return sorted(ids)
+
+
+@dataclass
+class _Part:
+    """The block ``[start, stop)`` of the vector's envs: one batch on one server."""
+
+    session: zenoh.Session
+    server_id: str
+    client_id: str
+    start: int
+    stop: int
+    env_id: int = -1
+    lost: bool = False
+    watch: Any = field(default=None, repr=False)
+
+    @property
+    def n(self) -> int:
+        return self.stop - self.start
+
+    def where(self) -> str:
+        return f"server `{self.server_id}` ({_span(self.start, self.stop)})"
+
+
+class RemoteVectorEnv(gym.vector.VectorEnv):
+    """``num_envs`` vortex-sampling envs hosted by one or more ``env_server`` processes (module docs).
+
+    Arguments: ``num_envs``; ``scenario`` (``paper``, ``random``, ``hard``) or ``config`` (a
+    TOML file, sent as text); ``autoreset_mode``; ``endpoints`` (Zenoh endpoints: servers,
+    or a router; ``connect`` is the same argument under its first name, a string or a list);
+    ``namespace``; ``server_ids`` (the servers to use, in this order; default every server
+    alive through the endpoints, at least one per endpoint); ``num_servers`` (wait, up to
+    ``timeout``, until this many servers are alive: for servers behind a router);
+    ``server_id`` (one server: ``server_ids=[server_id]``); ``timeout`` (seconds per
+    request); ``threads`` (each server's threads for its batch; None: its choice); any
+    ``EnvConfig`` field as a keyword argument (sent as overrides).
     """
 
     def __init__(
@@ -80,8 +127,11 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         scenario: str = "paper",
         autoreset_mode: Any = AutoresetMode.NEXT_STEP,
         *,
-        connect: str | Sequence[str] = "tcp/127.0.0.1:7447",
+        endpoints: str | Sequence[str] | None = None,
+        connect: str | Sequence[str] | None = None,
         namespace: str = "vortex",
+        server_ids: Sequence[str] | None = None,
+        num_servers: int | None = None,
         server_id: str | None = None,
         timeout: float = 10.0,
         threads: int | None = None,
@@ -92,27 +142,42 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         mode = _mode_of(autoreset_mode)
         if not (isinstance(timeout, (int, float)) and timeout > 0):
             raise ConfigError(f"invalid `timeout` = {timeout!r}: allowed a number of seconds > 0")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or not 1 <= num_envs <= 100_000:
+            raise ConfigError(f"invalid `num_envs` = {num_envs!r}: allowed an integer in [1, 100000]")
+        if endpoints is not None and connect is not None:
+            raise ConfigError("`endpoints` and `connect` are the same argument: give one")
+        if server_id is not None and server_ids is not None:
+            raise ConfigError("`server_id` and `server_ids` both given: give one (server_ids=[...] for several)")
+        if num_servers is not None and (isinstance(num_servers, bool) or not isinstance(num_servers, int) or num_servers < 1):
+            raise ConfigError(f"invalid `num_servers` = {num_servers!r}: allowed an integer >= 1 or None")
+        given = endpoints if endpoints is not None else connect
+        if given is None:
+            given = "tcp/127.0.0.1:7447"
+        self.endpoints = [given] if isinstance(given, str) else list(given)
+        if not self.endpoints or not all(isinstance(e, str) and e for e in self.endpoints):
+            raise ConfigError(f"invalid `endpoints` = {given!r}: allowed a non-empty list of Zenoh endpoints like 'tcp/HOST:7447'")
         self.timeout = float(timeout)
         self.namespace = namespace
         self.copy = copy
-        self._session: zenoh.Session | None = None
-        self._lost = False
-        endpoints = [connect] if isinstance(connect, str) else list(connect)
-        self._session = zenoh.open(_zenoh_config(endpoints))
+        self.parts: list[_Part] = []
+        self._sessions: list[zenoh.Session] = []
+        self._tokens: list[Any] = []
+        want = [server_id] if server_id is not None else (list(server_ids) if server_ids is not None else None)
         try:
-            self.server_id = server_id or self._discover()
-            self.client_id = f"py-{uuid.uuid4().hex}"
-            live = self._session.liveliness()
-            self._token = live.declare_token(f"vortex/{namespace}/clients/{self.client_id}")
-            self._watch = live.declare_subscriber(
-                f"vortex/{namespace}/{self.server_id}/alive", self._on_alive, history=True
-            )
-            request: dict[str, Any] = {
-                "v": PROTOCOL_VERSION,
-                "num_envs": num_envs,
-                "autoreset": _MODES[mode],
-                "client_id": self.client_id,
-            }
+            servers = self._connect(want, num_servers)
+            self.num_envs = int(num_envs)
+            used = servers[: self.num_envs]
+            base, extra = divmod(self.num_envs, len(used))
+            start = 0
+            for k, (session, sid, cid) in enumerate(used):
+                n = base + (k < extra)
+                self.parts.append(_Part(session, sid, cid, start, start + n))
+                start += n
+            for part in self.parts:
+                part.watch = part.session.liveliness().declare_subscriber(
+                    f"vortex/{namespace}/{part.server_id}/alive", self._on_alive(part), history=True
+                )
+            request: dict[str, Any] = {"v": PROTOCOL_VERSION, "autoreset": _MODES[mode]}
             if config is not None:
                 try:
                     request["toml"] = Path(config).read_text()
@@ -124,14 +189,24 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
                 request["overrides"] = _plain(kwargs, "kwargs")
             if threads is not None:
                 request["threads"] = threads
-            self.spec_reply = self._call("make", request)
+            made: list[dict[str, Any] | None] = []
+            try:
+                specs = self._call_all(
+                    "make", [{**request, "num_envs": p.n, "client_id": p.client_id} for p in self.parts], replies=made
+                )
+            finally:  # parts made when another failed are closed below (else their lease frees them)
+                for p, reply in zip(self.parts, made):
+                    p.env_id = reply["env_id"] if reply is not None and "env_id" in reply else -1
         except BaseException:
-            self._session.close()
-            self._session = None
+            self._close_all()
             raise
-        s = self.spec_reply
-        self.env_id = s["env_id"]
-        self.num_envs = s["num_envs"]
+        s = self.spec_reply = specs[0]
+        for p, other in zip(self.parts[1:], specs[1:]):
+            if (other["obs_dim"], other["obs_low"], other["obs_high"]) != (s["obs_dim"], s["obs_low"], s["obs_high"]):
+                self._close_all()
+                raise ServerError(f"{p.where()} made envs with other observation bounds than server `{self.parts[0].server_id}`: mixed server versions?")
+        #: The specs of the batches, one per part (server).
+        self.specs = specs
         self.obs_dim = s["obs_dim"]
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
         self.render_mode = None
@@ -143,80 +218,222 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         self._all_true = np.ones(self.num_envs, dtype=np.bool_)
         self._all_true.flags.writeable = False
 
-    # -- transport --------------------------------------------------------------------
-    def _on_alive(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.DELETE:
-            self._lost = True
+    # -- compatibility with the one-server client ------------------------------------
+    @property
+    def env_id(self) -> int:
+        """The batch id on the first server (one-server use)."""
+        return self.parts[0].env_id
 
-    def _discover(self) -> str:
-        assert self._session is not None
-        pattern = f"vortex/{self.namespace}/*/alive"
+    @property
+    def server_id(self) -> str:
+        """The first server's id (one-server use; ``parts`` lists them all)."""
+        return self.parts[0].server_id
+
+    @property
+    def server_ids(self) -> list[str]:
+        """The servers hosting the envs, in env order."""
+        return [p.server_id for p in self.parts]
+
+    # -- transport --------------------------------------------------------------------
+    def _connect(self, want: list[str] | None, num_servers: int | None) -> list[tuple[zenoh.Session, str, str]]:
+        """One client session per endpoint; the servers to use, with the session reaching
+        each and the client id (lease token) of that session."""
+        tag = uuid.uuid4().hex
+        for k, endpoint in enumerate(self.endpoints):
+            self._sessions.append(zenoh.open(_zenoh_config([endpoint])))
+            cid = f"py-{tag}-{k}"
+            self._tokens.append(self._sessions[-1].liveliness().declare_token(f"vortex/{self.namespace}/clients/{cid}"))
         deadline = time.monotonic() + self.timeout
         while True:
-            for reply in self._session.liveliness().get(pattern, timeout=0.5):
-                if reply.ok is not None:
-                    return str(reply.ok.key_expr).split("/")[-2]
+            found: dict[str, tuple[zenoh.Session, str, str]] = {}
+            order: list[str] = []
+            per_endpoint = []
+            for k, session in enumerate(self._sessions):
+                ids = discover(session, self.namespace, wait=0.5)
+                per_endpoint.append(ids)
+                for sid in ids:
+                    if sid not in found:
+                        found[sid] = (session, sid, f"py-{tag}-{k}")
+                        order.append(sid)
+            if want is not None:
+                missing = [s for s in want if s not in found]
+                if not missing:
+                    return [found[s] for s in want]
+            else:
+                enough = all(per_endpoint) and (num_servers is None or len(order) >= num_servers)
+                if enough:
+                    return [found[s] for s in order]
             if time.monotonic() >= deadline:
-                raise ServerError(f"no env_server alive under `{pattern}` within {self.timeout} s")
+                pattern = f"vortex/{self.namespace}/*/alive"
+                if want is not None:
+                    raise ServerError(f"servers {missing} not alive under `{pattern}` within {self.timeout} s (alive: {order})")
+                silent = [e for e, ids in zip(self.endpoints, per_endpoint) if not ids]
+                if silent:
+                    raise ServerError(f"no env_server alive under `{pattern}` through {silent} within {self.timeout} s")
+                raise ServerError(f"{len(order)} env_server(s) alive under `{pattern}` within {self.timeout} s, `num_servers` = {num_servers} asked")
             time.sleep(0.02)
 
-    def _call(self, op: str, request: dict[str, Any], timeout: float | None = None) -> dict[str, Any]:
-        if self._session is None:
+    @staticmethod
+    def _on_alive(part: _Part):
+        def on_alive(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                part.lost = True
+
+        return on_alive
+
+    def _lost_error(self, lost: list[_Part], op: str, why: str) -> ServerError:
+        alive = [p for p in self.parts if p not in lost]
+        kept = "; ".join(p.where() for p in alive) or "none"
+        err = ServerError(
+            f"`{op}`: " + "; ".join(p.where() for p in lost) + f" {why}: those envs are lost (still served: {kept}); "
+            "make a new RemoteVectorEnv on running servers"
+        )
+        err.lost = {p.server_id: list(range(p.start, p.stop)) for p in lost}  # type: ignore[attr-defined]
+        return err
+
+    def _call_all(
+        self,
+        op: str,
+        requests: list[dict[str, Any]],
+        timeout: float | None = None,
+        replies: list[dict[str, Any] | None] | None = None,
+    ) -> list[dict[str, Any]]:
+        """Sends ``requests[k]`` to part ``k``, all at once, and returns the replies in part
+        order; a part that does not answer, or is gone, raises ServerError naming every such
+        part (after every reply has arrived or timed out), an error reply the matching
+        exception. ``replies``: filled with every part's reply (None if none) even when this
+        raises."""
+        if not self._sessions:
             raise ServerError(f"`{op}` on a closed RemoteVectorEnv")
-        if self._lost:
-            raise ServerError(f"server `{self.server_id}` is gone (its liveliness token vanished)")
+        gone = [p for p in self.parts if p.lost]
+        if gone:
+            raise self._lost_error(gone, op, "is gone (its liveliness token vanished)")
         timeout = self.timeout if timeout is None else timeout
-        key = f"vortex/{self.namespace}/{self.server_id}/{op}"
         start = time.monotonic()
-        for reply in self._session.get(key, payload=msgpack.packb(request), timeout=timeout):
-            if reply.ok is None:
-                raise ServerError(f"`{op}`: a Zenoh error reply: {reply.err.payload.to_bytes()!r}")
-            out = msgpack.unpackb(reply.ok.payload.to_bytes())
-            if out.get("v") != PROTOCOL_VERSION:
-                raise ServerError(f"`{op}`: a reply of protocol version {out.get('v')!r}, expected 1")
-            if "error" in out:
+        pending = [
+            p.session.get(
+                f"vortex/{self.namespace}/{p.server_id}/{op}", payload=msgpack.packb(r), timeout=timeout
+            )
+            for p, r in zip(self.parts, requests)
+        ]
+        if replies is None:
+            replies = []
+        failure: Exception | None = None
+        for p, handler in zip(self.parts, pending):
+            out = None
+            for reply in handler:
+                if reply.ok is None:
+                    failure = failure or ServerError(f"`{op}` on {p.where()}: a Zenoh error reply: {reply.err.payload.to_bytes()!r}")
+                    break
+                out = msgpack.unpackb(reply.ok.payload.to_bytes())
+                break
+            if out is not None and out.get("v") != PROTOCOL_VERSION:
+                failure = failure or ServerError(f"`{op}` on {p.where()}: a reply of protocol version {out.get('v')!r}, expected 1")
+            elif out is not None and "error" in out:
                 e = out["error"]
-                raise _ERRORS.get(e["kind"], ServerError)(f"{e['cause']} (server: {e['kind']}; {e['remedy']})")
-            return out
-        if self._lost:
-            raise ServerError(f"server `{self.server_id}` is gone (its liveliness token vanished)")
-        if time.monotonic() - start >= 0.9 * timeout:
-            raise ServerError(f"`{op}`: no reply from server `{self.server_id}` within {timeout} s")
-        raise ServerError(f"`{key}`: no server answered (not running, or another id or namespace)")
+                where = "" if len(self.parts) == 1 else f" [on {p.where()}: its env i is env {p.start}+i here]"
+                failure = failure or _ERRORS.get(e["kind"], ServerError)(f"{e['cause']} (server: {e['kind']}; {e['remedy']}){where}")
+            replies.append(out)
+        missing = [p for p, r in zip(self.parts, replies) if r is None]
+        if missing:
+            if time.monotonic() - start < 0.9 * timeout:
+                time.sleep(0.05)  # a vanished token may trail the closed link by a moment
+            late = [p for p in missing if not p.lost]
+            if late and time.monotonic() - start >= 0.9 * timeout:
+                raise self._lost_error(missing, op, f"sent no reply within {timeout} s (overloaded, hung or gone)")
+            if late:
+                raise self._lost_error(missing, op, "is not serving (no queryable answered: stopped, or another id or namespace)")
+            raise self._lost_error(missing, op, "is gone (its liveliness token vanished)")
+        if failure is not None:
+            raise failure
+        return replies  # type: ignore[return-value]
+
+    def _call(self, op: str, request: dict[str, Any], timeout: float | None = None) -> list[dict[str, Any]]:
+        """``request`` (with each part's ``env_id``) to every part."""
+        return self._call_all(op, [{**request, "env_id": p.env_id} for p in self.parts], timeout)
 
     # -- gymnasium --------------------------------------------------------------------
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
-        seeds, mask, options = reset_arguments(self, seed, options)
-        request: dict[str, Any] = {"v": PROTOCOL_VERSION, "env_id": self.env_id, "seeds": seeds}
-        if mask is not None:
-            request["mask"] = mask.astype(np.uint8).tobytes()
-        if options:
-            request["options"] = json.loads(options_json(options) or "{}")
-        r = self._call("reset", request)
-        obs = np.frombuffer(r["obs"], "<f4").reshape(self.num_envs, self.obs_dim).copy()
-        return obs, _with_masks(_infos(r["infos"]), self._all_true, mask)
+        obs, rows, mask = self.reset_raw(seed=seed, options=options)
+        return obs, _with_masks(_infos(rows), self._all_true, mask)
 
-    def step(self, actions: Any):
+    def reset_raw(self, *, seed: Any = None, options: dict[str, Any] | None = None):
+        """``reset`` with the per-env info maps as sent (a list of dicts): ``(obs, rows,
+        reset_mask or None)``. For adapters (``vortex_gym.sb3``)."""
+        seeds, mask, options = reset_arguments(self, seed, options)
+        requests = []
+        opts = json.loads(options_json(options) or "{}") if options else None
+        for p in self.parts:
+            r: dict[str, Any] = {"v": PROTOCOL_VERSION, "env_id": p.env_id, "seeds": seeds[p.start : p.stop]}
+            if mask is not None:
+                r["mask"] = mask[p.start : p.stop].astype(np.uint8).tobytes()
+            if opts:
+                r["options"] = opts
+            requests.append(r)
+        replies = self._call_all("reset", requests)
+        obs = np.concatenate([np.frombuffer(r["obs"], "<f4") for r in replies]).reshape(self.num_envs, self.obs_dim)
+        return obs, [row for r in replies for row in r["infos"]], mask
+
+    def _actions(self, actions: Any) -> np.ndarray:
+        """``actions`` as a C-contiguous little-endian float64 ``(num_envs, 2)`` array with
+        finite components (checked here, so that no server steps when one would refuse)."""
         try:
             a = np.ascontiguousarray(np.asarray(actions, dtype="<f8"))
         except (TypeError, ValueError) as err:
             raise ActionError(f"invalid `actions`: {err}: allowed a float array of shape ({self.num_envs}, 2)") from None
         if a.shape != (self.num_envs, 2):
             raise ActionError(f"invalid `actions`: shape {a.shape}: allowed shape ({self.num_envs}, 2)")
-        r = self._call("step", {"v": PROTOCOL_VERSION, "env_id": self.env_id, "actions": a.tobytes()})
+        bad = np.argwhere(~np.isfinite(a))
+        if len(bad):
+            i, j = bad[0]
+            raise ActionError(
+                f"invalid action of env {i}: component {j} = {a[i, j]}: allowed a finite number "
+                "(values outside [-1, 1] are clipped); no env stepped"
+            )
+        return a
+
+    def step_raw(self, actions: Any, infos: bool = True) -> dict[str, Any]:
+        """One step of every env; the decoded reply joined over the servers: ``obs``,
+        ``rewards``, ``terminated``, ``truncated``, ``was_reset`` arrays, ``infos`` (a list of
+        per-env dicts, or None), and under SAME_STEP ``has_final``, ``final_obs``,
+        ``final_infos`` (a list of dicts or None). For adapters (``vortex_gym.sb3``)."""
+        a = self._actions(actions)
+        replies = self._call_all(
+            "step",
+            [
+                {"v": PROTOCOL_VERSION, "env_id": p.env_id, "actions": a[p.start : p.stop].tobytes(), "infos": infos}
+                for p in self.parts
+            ],
+        )
         n, d = self.num_envs, self.obs_dim
-        obs = np.frombuffer(r["obs"], "<f4").reshape(n, d).copy()
-        rewards = np.frombuffer(r["rewards"], "<f8").copy()
-        terminated = np.frombuffer(r["terminated"], np.uint8).astype(bool)
-        truncated = np.frombuffer(r["truncated"], np.uint8).astype(bool)
+
+        def join(key: str, dtype: Any) -> np.ndarray:
+            return np.concatenate([np.frombuffer(r[key], dtype) for r in replies])
+
+        out: dict[str, Any] = {
+            "obs": join("obs", "<f4").reshape(n, d),
+            "rewards": join("rewards", "<f8"),
+            "terminated": join("terminated", np.uint8).astype(bool),
+            "truncated": join("truncated", np.uint8).astype(bool),
+            "was_reset": join("was_reset", np.uint8).astype(bool),
+            "infos": [row for r in replies for row in r["infos"]] if infos else None,
+        }
+        if "has_final" in replies[0]:
+            out["has_final"] = join("has_final", np.uint8).astype(bool)
+            out["final_obs"] = join("final_obs", "<f4").reshape(n, d)
+            out["final_infos"] = [f for r in replies for f in r["final_infos"]]
+        return out
+
+    def step(self, actions: Any):
+        r = self.step_raw(actions)
+        n = self.num_envs
         infos = _with_masks(_infos(r["infos"]), self._all_true)
         if "has_final" in r:
-            ended = np.frombuffer(r["has_final"], np.uint8).astype(bool)
+            ended = r["has_final"]
             if ended.any():
-                final_rows = np.frombuffer(r["final_obs"], "<f4").reshape(n, d)
                 final_obs = np.empty(n, dtype=object)
                 for i in np.flatnonzero(ended):
-                    final_obs[i] = final_rows[i].copy()
+                    final_obs[i] = r["final_obs"][i].copy()
                 infos["final_obs"] = final_obs
                 infos["_final_obs"] = ended.copy()
                 finals = r["final_infos"]
@@ -228,25 +445,41 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
                     final_info[f"_{key}"] = ended.copy()
                 infos["final_info"] = final_info
                 infos["_final_info"] = ended.copy()
-        return obs, rewards, terminated, truncated, infos
+        return r["obs"], r["rewards"], r["terminated"], r["truncated"], infos
 
     def plan(self, policy: str = "planner", timeout: float | None = None) -> np.ndarray:
         """The actions of a baseline policy (``planner``, ``hysteresis:1``, ``fixed:30,10``,
-        ``random:SEED``, ...) for every env, computed on the server: ``(num_envs, 2)``."""
-        r = self._call("plan", {"v": PROTOCOL_VERSION, "env_id": self.env_id, "policy": policy}, timeout)
-        return np.frombuffer(r["actions"], "<f8").reshape(self.num_envs, 2).copy()
+        ``random:SEED``, ...) for every env, computed on the servers (all at once):
+        ``(num_envs, 2)``."""
+        replies = self._call("plan", {"v": PROTOCOL_VERSION, "policy": policy}, timeout)
+        return np.concatenate([np.frombuffer(r["actions"], "<f8") for r in replies]).reshape(self.num_envs, 2)
+
+    def _close_all(self) -> None:
+        """Closes every batch made (best effort, all at once) and the sessions."""
+        made = [p for p in self.parts if p.env_id >= 0 and not p.lost]
+        try:
+            pending = [
+                p.session.get(
+                    f"vortex/{self.namespace}/{p.server_id}/close",
+                    payload=msgpack.packb({"v": PROTOCOL_VERSION, "env_id": p.env_id}),
+                    timeout=min(self.timeout, 2.0),
+                )
+                for p in made
+            ]
+            for handler in pending:
+                for _ in handler:
+                    break
+        except Exception:
+            pass  # gone already: the leases free the envs
+        finally:
+            for s in self._sessions:
+                s.close()
+            self._sessions = []
 
     def close_extras(self, **kwargs: Any) -> None:
-        if self._session is None:
-            return
-        try:
-            if not self._lost:
-                self._call("close", {"v": PROTOCOL_VERSION, "env_id": self.env_id}, timeout=min(self.timeout, 2.0))
-        except ServerError:
-            pass  # gone already: its lease frees the envs
-        finally:
-            self._session.close()
-            self._session = None
+        if self._sessions:
+            self._close_all()
 
     def __repr__(self) -> str:
-        return f"<RemoteVectorEnv env_id={getattr(self, 'env_id', None)} server={getattr(self, 'server_id', None)}>"
+        where = ", ".join(p.where() for p in getattr(self, "parts", []))
+        return f"<RemoteVectorEnv num_envs={getattr(self, 'num_envs', None)} on {where}>"

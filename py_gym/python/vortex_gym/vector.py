@@ -14,7 +14,7 @@ from . import _core
 from ._core import ActionError
 from .envs import check_kwargs, check_seed, make_core_env, options_json
 
-__all__ = ["VortexVectorEnv", "BatchBuffers"]
+__all__ = ["VortexVectorEnv", "BatchBuffers", "make_vector_env"]
 
 _MODES = {
     AutoresetMode.NEXT_STEP: "next_step",
@@ -235,3 +235,24 @@ class VortexVectorEnv(gym.vector.VectorEnv):
 
     def __repr__(self) -> str:
         return f"<VortexVectorEnv {self.core!r}>"
+
+
+def make_vector_env(num_envs: int = 1, *, endpoints: str | Sequence[str] | None = None, **kwargs: Any) -> gym.vector.VectorEnv:
+    """The ``vector_entry_point`` of the registered ids: a :class:`VortexVectorEnv` in this
+    process, or with ``endpoints=[...]`` (Zenoh endpoints of ``env_server`` processes or of a
+    router) a :class:`vortex_gym.remote.RemoteVectorEnv` spreading the envs over them::
+
+        gymnasium.make_vec("vortex_gym/VortexSampling-v0", 8, vectorization_mode="vector_entry_point",
+                           endpoints=["tcp/hostA:7447", "tcp/hostB:7447"])
+
+    Gymnasium passes a vector entry point only keyword arguments (``vector_kwargs`` are for
+    its own Sync/AsyncVectorEnv and are refused in this mode), so ``endpoints`` and the
+    remote options (``namespace``, ``timeout``, ``server_ids``, ``num_servers``) go there
+    beside the config fields."""
+    if endpoints is None:
+        return VortexVectorEnv(num_envs, **kwargs)
+    from .remote import RemoteVectorEnv
+
+    if kwargs.get("render_mode", None) is None:
+        kwargs.pop("render_mode", None)  # remote envs do not render
+    return RemoteVectorEnv(num_envs, endpoints=endpoints, **kwargs)
