@@ -17,7 +17,7 @@ NEXTEST := $(shell $(CARGO) nextest --version >/dev/null 2>&1 && echo yes)
 # mid-segment failure and panic tests.
 TEST_FEATURES := --features env_core/fault-injection,env_server/fault-injection
 
-.PHONY: bench-criterion fixtures bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
+.PHONY: bench-remote bench-criterion fixtures bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-15s %s\n", $$1, $$2}'
@@ -87,6 +87,10 @@ bench-numpy: venv ## NumPy comparison of DESIGN.md: agreement checks, then Rust 
 
 bench: develop ## Every speed target in one run: criterion, NumPy (agreement first), Python/make_vec, cost growth; one table + bench/results.json (~5 min)
 	$(VPY) benches/bench_all.py
+
+bench-remote: develop ## Steps/s through an env_server against in-process (batch 1, 16; paper, cheap) and one round trip; bench/remote.json (~1 min)
+	$(CARGO) build $(PROFILE) --locked -p env_server
+	$(VPY) benches/bench_remote.py
 
 bench-criterion: ## All criterion benchmarks of the workspace
 	$(CARGO) bench --locked --workspace

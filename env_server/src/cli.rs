@@ -63,6 +63,12 @@ impl ServeArgs {
         if !(self.lease_secs.is_finite() && self.lease_secs >= 0.0) {
             return Err(format!("invalid --lease-secs {}: allowed a finite number >= 0", self.lease_secs));
         }
+        if self.max_envs == 0 {
+            return Err(format!(
+                "invalid --max-envs 0 with --mode {}: allowed >= 1 (0 only with --mode router: route, host no envs)",
+                self.mode
+            ));
+        }
         Ok(ServerOptions {
             listen: self.listen(),
             connect: self.connect.clone(),
@@ -150,4 +156,32 @@ pub fn init_logging() {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
         )
         .try_init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_and_route_only() {
+        let a = parse(["serve"]).unwrap();
+        let o = a.options().unwrap();
+        assert_eq!(o.listen, vec![crate::protocol::DEFAULT_LISTEN.to_string()]);
+        assert_eq!((o.mode.as_str(), o.max_envs, o.idle_lease), ("peer", 1024, Some(Duration::from_secs(600))));
+        assert!(!a.route_only());
+        let c = parse(["serve", "--mode", "client", "--connect", "tcp/10.0.0.1:7447"]).unwrap();
+        assert!(c.options().unwrap().listen.is_empty(), "a client listens nowhere by default");
+        assert!(parse(["serve", "--mode", "router", "--max-envs", "0"]).unwrap().route_only());
+        assert!(!parse(["serve", "--mode", "peer", "--max-envs", "0"]).unwrap().route_only());
+    }
+
+    #[test]
+    fn bad_options_are_named() {
+        let e = parse(["serve", "--lease-secs=-1"]).unwrap().options().unwrap_err();
+        assert!(e.contains("--lease-secs") && e.contains(">= 0"), "{e}");
+        let e = parse(["serve", "--mode", "bridge"]).unwrap_err().to_string();
+        assert!(e.contains("bridge") && e.contains("router"), "{e}");
+        let e = Running::start(&parse(["serve", "--max-envs", "0"]).unwrap()).unwrap_err();
+        assert!(e.contains("--max-envs 0 with --mode peer") && e.contains("router"), "{e}");
+    }
 }

@@ -1,4 +1,5 @@
-//! The Rust client: a [`Connection`] to one server and [`RemoteBatch`]es on it.
+//! The Rust client: a [`Connection`] to one server and [`RemoteBatch`]es on it; a
+//! [`RemoteVector`] spreads envs over several connections (servers) and steps them at once.
 //!
 //! Every request has a deadline ([`ClientOptions::timeout`]): a server that does not answer
 //! in time is a [`ClientError::Timeout`], one that is gone (no queryable answers, or its
@@ -18,6 +19,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
+use zenoh::handlers::FifoChannelHandler;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::sample::SampleKind;
 
@@ -61,6 +63,20 @@ pub enum ClientError {
         /// The server id.
         server: String,
     },
+    /// A [`RemoteVector`]'s server failed (timed out, vanished, answered nothing): the envs
+    /// it held are lost; the other servers keep theirs.
+    #[error("server `{server}` (envs {}..{} of the vector) is lost: {cause}", envs.start, envs.end)]
+    Lost {
+        /// The server id.
+        server: String,
+        /// The envs of the vector it held.
+        envs: std::ops::Range<usize>,
+        /// What happened.
+        cause: Box<ClientError>,
+    },
+    /// Actions refused by the client before anything was sent (names the env and component).
+    #[error("{0}")]
+    InvalidAction(String),
     /// A reply that is not protocol v1.
     #[error("protocol violation: {0}")]
     Protocol(String),
@@ -207,26 +223,19 @@ impl Connection {
     }
 
     fn call_raw_timeout(&self, op: &str, payload: Vec<u8>, timeout: Duration) -> Result<Vec<u8>> {
+        self.send(op, payload, timeout)?.recv()
+    }
+
+    /// Sends a request without waiting for its reply (which [`Pending::recv`] returns): for
+    /// requests to several servers at once.
+    pub fn send(&self, op: &str, payload: Vec<u8>, timeout: Duration) -> Result<Pending<'_>> {
         if self.server_lost() {
             return Err(ClientError::ServerLost { server: self.server_id.clone() });
         }
         let key = p::op_key(&self.namespace, &self.server_id, op);
         let start = Instant::now();
         let replies = self.session.get(&key).payload(payload).timeout(timeout).wait().map_err(zerr)?;
-        // Zenoh ends the query at its timeout; the grace only guards against a lost end.
-        match replies.recv_deadline(start + timeout + Duration::from_millis(500)) {
-            Ok(Some(reply)) => match reply.into_result() {
-                Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
-                Err(e) => Err(ClientError::Protocol(format!(
-                    "`{op}`: a Zenoh error reply: {}",
-                    String::from_utf8_lossy(&e.payload().to_bytes())
-                ))),
-            },
-            Ok(None) => Err(self.timeout_error(op, timeout)),
-            Err(_) if start.elapsed() >= timeout.mul_f64(0.9) => Err(self.timeout_error(op, timeout)),
-            Err(_) if self.server_lost() => Err(ClientError::ServerLost { server: self.server_id.clone() }),
-            Err(_) => Err(ClientError::NoReply { key }),
-        }
+        Ok(Pending { conn: self, op: op.to_string(), key, start, timeout, replies })
     }
 
     fn timeout_error(&self, op: &str, after: Duration) -> ClientError {
@@ -240,6 +249,37 @@ impl Connection {
     /// [`ClientError::Remote`]).
     pub fn call<T: DeserializeOwned>(&self, op: &str, request: &impl Serialize) -> Result<T> {
         decode_reply(op, &self.call_raw(op, p::encode(request))?)
+    }
+}
+
+/// A request sent by [`Connection::send`], its reply not yet received.
+pub struct Pending<'a> {
+    conn: &'a Connection,
+    op: String,
+    key: String,
+    start: Instant,
+    timeout: Duration,
+    replies: FifoChannelHandler<zenoh::query::Reply>,
+}
+
+impl Pending<'_> {
+    /// Waits for the reply (at most until the request's timeout, plus a small grace).
+    pub fn recv(self) -> Result<Vec<u8>> {
+        let Pending { conn, op, key, start, timeout, replies } = self;
+        // Zenoh ends the query at its timeout; the grace only guards against a lost end.
+        match replies.recv_deadline(start + timeout + Duration::from_millis(500)) {
+            Ok(Some(reply)) => match reply.into_result() {
+                Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
+                Err(e) => Err(ClientError::Protocol(format!(
+                    "`{op}`: a Zenoh error reply: {}",
+                    String::from_utf8_lossy(&e.payload().to_bytes())
+                ))),
+            },
+            Ok(None) => Err(conn.timeout_error(&op, timeout)),
+            Err(_) if start.elapsed() >= timeout.mul_f64(0.9) => Err(conn.timeout_error(&op, timeout)),
+            Err(_) if conn.server_lost() => Err(ClientError::ServerLost { server: conn.server_id.clone() }),
+            Err(_) => Err(ClientError::NoReply { key }),
+        }
     }
 }
 
@@ -425,5 +465,208 @@ impl Drop for RemoteBatch {
             let key = p::op_key(&self.conn.namespace, &self.conn.server_id, "close");
             let _ = self.conn.session.get(key).payload(req).timeout(Duration::from_secs(1)).wait();
         }
+    }
+}
+
+/// `num_envs` envs spread over several servers: one [`RemoteBatch`] per connection, in
+/// contiguous blocks (the first `num_envs % servers` blocks one env larger), every request
+/// sent to all servers before any reply is awaited. Env `i` of the vector is seeded
+/// `seed + i` whatever the split, so a rollout equals the one of one batch of `num_envs`.
+///
+/// A server that fails (timeout, vanished, no queryable) is [`ClientError::Lost`] naming it
+/// and the envs it held; the other batches stay on their servers.
+#[derive(Debug)]
+pub struct RemoteVector {
+    parts: Vec<RemoteBatch>,
+    starts: Vec<usize>,
+    num_envs: usize,
+    obs_dim: usize,
+}
+
+impl RemoteVector {
+    /// Makes `opts.num_envs` envs over `conns` (at most one block per connection; fewer
+    /// envs than connections use the first ones).
+    pub fn make(conns: &[Arc<Connection>], opts: &MakeOptions) -> Result<Self> {
+        let n = opts.num_envs.max(1);
+        if conns.is_empty() {
+            return Err(ClientError::Protocol("RemoteVector::make: no connection given".into()));
+        }
+        let k = conns.len().min(n);
+        let (base, extra) = (n / k, n % k);
+        let mut parts = Vec::with_capacity(k);
+        let mut starts = Vec::with_capacity(k);
+        let mut start = 0;
+        for (j, conn) in conns.iter().take(k).enumerate() {
+            let m = base + usize::from(j < extra);
+            parts.push(RemoteBatch::make(conn, &MakeOptions { num_envs: m, ..opts.clone() })?);
+            starts.push(start);
+            start += m;
+        }
+        let obs_dim = parts[0].obs_dim();
+        if let Some(p) = parts.iter().find(|p| p.obs_dim() != obs_dim) {
+            return Err(ClientError::Protocol(format!(
+                "server `{}` made envs with obs_dim {} != {obs_dim}: mixed server versions?",
+                p.conn.server_id(),
+                p.obs_dim()
+            )));
+        }
+        Ok(Self { parts, starts, num_envs: n, obs_dim })
+    }
+
+    /// Envs in the vector.
+    pub fn num_envs(&self) -> usize {
+        self.num_envs
+    }
+    /// Observation length per env.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    /// The batches, in env order, with the index of each one's first env.
+    pub fn parts(&self) -> impl Iterator<Item = (usize, &RemoteBatch)> {
+        self.starts.iter().copied().zip(&self.parts)
+    }
+
+    fn range(&self, j: usize) -> std::ops::Range<usize> {
+        self.starts[j]..self.starts[j] + self.parts[j].num_envs()
+    }
+
+    /// Sends `requests[j]` to part `j`, all before any reply is awaited; the decoded replies
+    /// in part order. Transport failures become [`ClientError::Lost`] (the first failing
+    /// part's, after every reply arrived or timed out).
+    fn call_all<T: DeserializeOwned>(&self, op: &str, requests: Vec<Vec<u8>>) -> Result<Vec<T>> {
+        let lost = |j: usize, cause: ClientError| match cause {
+            ClientError::Remote { .. } | ClientError::Protocol(_) => cause,
+            c => ClientError::Lost {
+                server: self.parts[j].conn.server_id().to_string(),
+                envs: self.range(j),
+                cause: Box::new(c),
+            },
+        };
+        let pending: Vec<Result<Pending<'_>>> = self
+            .parts
+            .iter()
+            .zip(requests)
+            .map(|(b, r)| b.conn.send(op, r, b.conn.timeout))
+            .collect();
+        let mut out = Vec::with_capacity(pending.len());
+        let mut first_err = None;
+        for (j, p) in pending.into_iter().enumerate() {
+            match p.and_then(Pending::recv).and_then(|bytes| decode_reply::<T>(op, &bytes)) {
+                Ok(v) => out.push(v),
+                Err(e) => {
+                    first_err.get_or_insert(lost(j, e));
+                }
+            }
+        }
+        match first_err {
+            Some(e) => Err(e),
+            None => Ok(out),
+        }
+    }
+
+    /// Resets every env (env `i` seeded `seed + i`); the observations.
+    pub fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>> {
+        let requests = (0..self.parts.len())
+            .map(|j| {
+                p::encode(&p::ResetRequest {
+                    v: p::VERSION,
+                    env_id: self.parts[j].env_id(),
+                    seeds: seed.map(|s| self.range(j).map(|i| Some(s + i as u64)).collect()),
+                    infos: Some(false),
+                    ..Default::default()
+                })
+            })
+            .collect();
+        let replies: Vec<p::ResetReply> = self.call_all("reset", requests)?;
+        let mut obs = Vec::with_capacity(self.num_envs * self.obs_dim);
+        for r in replies {
+            obs.extend(p::f32s("obs", &r.obs).map_err(ClientError::Protocol)?);
+        }
+        Ok(obs)
+    }
+
+    /// Steps every env (`actions`: `num_envs × 2`); `infos`: whether the replies carry them.
+    /// The outputs of the parts joined in env order.
+    pub fn step(&mut self, actions: &[f64], infos: bool) -> Result<StepOutput> {
+        if actions.len() != 2 * self.num_envs {
+            return Err(ClientError::InvalidAction(format!(
+                "invalid `actions`: {} components: allowed num_envs × 2 = {}",
+                actions.len(),
+                2 * self.num_envs
+            )));
+        }
+        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(ClientError::InvalidAction(format!(
+                "invalid action of env {}: component {} = {}: allowed a finite number; no env stepped",
+                k / 2,
+                k % 2,
+                actions[k]
+            )));
+        }
+        let requests = (0..self.parts.len())
+            .map(|j| {
+                let r = self.range(j);
+                p::encode(&p::StepRequest {
+                    v: Some(p::VERSION),
+                    env_id: self.parts[j].env_id(),
+                    actions: p::f64_bytes(&actions[2 * r.start..2 * r.end]),
+                    infos: Some(infos),
+                })
+            })
+            .collect();
+        let replies: Vec<p::StepReply> = self.call_all("step", requests)?;
+        let mut out: Option<StepOutput> = None;
+        for r in replies {
+            let s = StepOutput::from_reply(r)?;
+            match &mut out {
+                None => out = Some(s),
+                Some(o) => {
+                    o.obs.extend(s.obs);
+                    o.rewards.extend(s.rewards);
+                    o.terminated.extend(s.terminated);
+                    o.truncated.extend(s.truncated);
+                    o.was_reset.extend(s.was_reset);
+                    fn join<T>(a: &mut Option<Vec<T>>, b: Option<Vec<T>>) {
+                        match (a.as_mut(), b) {
+                            (Some(a), Some(b)) => a.extend(b),
+                            _ => *a = None,
+                        }
+                    }
+                    join(&mut o.infos, s.infos);
+                    join(&mut o.final_obs, s.final_obs);
+                    join(&mut o.has_final, s.has_final);
+                    join(&mut o.final_infos, s.final_infos);
+                }
+            }
+        }
+        Ok(out.expect("at least one part"))
+    }
+
+    /// The actions of the policy `spec` for every env, computed on the servers at once.
+    pub fn plan(&mut self, policy: &str) -> Result<Vec<f64>> {
+        let requests = self
+            .parts
+            .iter()
+            .map(|b| p::encode(&p::PlanRequest { v: p::VERSION, env_id: b.env_id(), policy: policy.into() }))
+            .collect();
+        let replies: Vec<p::PlanReply> = self.call_all("plan", requests)?;
+        let mut out = Vec::with_capacity(2 * self.num_envs);
+        for r in replies {
+            out.extend(p::f64s("actions", &r.actions).map_err(ClientError::Protocol)?);
+        }
+        Ok(out)
+    }
+
+    /// Frees every batch (the first error is returned after all were tried).
+    pub fn close(self) -> Result<()> {
+        let mut first = Ok(());
+        for b in self.parts {
+            if let Err(e) = b.close()
+                && first.is_ok()
+            {
+                first = Err(e);
+            }
+        }
+        first
     }
 }

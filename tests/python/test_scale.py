@@ -195,7 +195,7 @@ def test_baselines_on_remote_envs_equal_local(pair):
                     np.testing.assert_array_equal(x, y)
                 o1, o2 = r1[0], r2[0]
         with pytest.raises(vortex_gym.ConfigError, match="spec"):
-            ObservabilityPlanner(env, horizon=5.0)
+            ObservabilityPlanner(env, radius=[8.0, 10.0])
     finally:
         env.close()
         local.close()
@@ -236,7 +236,7 @@ def test_sb3_on_remote_envs(pair):
         model = PPO("MlpPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu", verbose=0)
         model.learn(total_timesteps=128)
         assert model.num_timesteps == 128
-        assert len(model.ep_info_buffer) == 128 // 3  # 3 decisions per CHEAP episode
+        assert len(model.ep_info_buffer) == 4 * (128 // 4 // 3)  # 32 steps per env, 3 decisions per CHEAP episode
 
         returns = []
         for v in (VecMonitor(remote), VecMonitor(local)):

@@ -26,19 +26,24 @@ impl ServerProc {
     /// Starts a server on a free port with extra CLI arguments and waits for its ready line
     /// (≤ 30 s); retries on another port when the port was taken meanwhile.
     pub fn start(extra: &[&str]) -> Self {
+        Self::start_in(None, extra)
+    }
+
+    /// [`ServerProc::start`] in the namespace of another server (`None`: a new one).
+    pub fn start_in(namespace: Option<&str>, extra: &[&str]) -> Self {
         for _ in 0..4 {
-            if let Some(s) = Self::try_start(extra) {
+            if let Some(s) = Self::try_start(namespace, extra) {
                 return s;
             }
         }
         panic!("env_server did not start on 4 free ports");
     }
 
-    fn try_start(extra: &[&str]) -> Option<Self> {
+    fn try_start(ns: Option<&str>, extra: &[&str]) -> Option<Self> {
         let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
         let listen = format!("tcp/127.0.0.1:{port}");
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let namespace = format!("t{}x{n}", std::process::id());
+        let namespace = ns.map_or_else(|| format!("t{}x{n}", std::process::id()), str::to_string);
         let id = format!("srv{n}");
         let mut child = Command::new(env!("CARGO_BIN_EXE_env_server"))
             .args(["serve", "--listen", &listen, "--namespace", &namespace, "--id", &id])
