@@ -7,12 +7,13 @@ the same cores and the ratio is the protocol's cost (encoding, Zenoh, the infos)
 hardware. For batch sizes 1 and 16, the paper config and a cheap config (a 8x8x8 grid,
 3 decisions per episode):
 
-* in-process: ``VortexVectorEnv(n)`` (NEXT_STEP), ``step`` with fixed actions;
-* remote: ``RemoteVectorEnv(n)`` on the server, the same steps (infos included, as a
-  trainer gets them).
+* in-process: ``VortexVectorEnv(n)`` (NEXT_STEP, threads: one per core), ``step`` with
+  fixed actions;
+* remote: ``RemoteVectorEnv(n)`` on the server (its batch threads: min(n, cores)), the same
+  steps (infos included, as a trainer gets them).
 
-Each case runs blocks of steps for at least ``--seconds``; min / median / max of the
-per-block rates are reported. Round trip: the median and p90 of ``--pings`` ``spec``
+Each case runs blocks of ~0.5 s of steps, in-process and remote blocks interleaved, for at
+least ``--seconds`` each; min / median / max of the per-block rates are reported. Round trip: the median and p90 of ``--pings`` ``spec``
 requests (a ~300-byte reply). Target (issue 12): remote at batch 16 >= 80 % of in-process
 on the paper config. The figures depend on the machine's load, which is printed with them.
 
@@ -78,22 +79,26 @@ def start_server() -> tuple[subprocess.Popen[str], str, str]:
     return proc, endpoint, ns
 
 
-def rates(env, n: int, seconds: float) -> list[float]:
-    """Env steps per second of blocks of steps, over at least ``seconds``."""
+def rates(envs: list, n: int, seconds: float) -> list[list[float]]:
+    """Env steps per second of blocks of steps (~0.5 s each), for each of ``envs``, the
+    envs' blocks interleaved (A, B, A, B, ...) so that a change in the machine's load over
+    the run hits all of them alike; at least ``seconds`` per env."""
     actions = np.tile([[0.2, -0.3]], (n, 1))
-    env.reset(seed=0)
-    env.step(actions)  # warm-up
-    t_step = time.perf_counter()
-    env.step(actions)
-    one = time.perf_counter() - t_step
-    per_block = max(1, int(0.5 / max(one, 1e-6)))  # blocks of ~0.5 s
-    out = []
-    end = time.perf_counter() + seconds
-    while time.perf_counter() < end or len(out) < 3:
+    per_block = []
+    for env in envs:
+        env.reset(seed=0)
+        env.step(actions)  # warm-up
         t0 = time.perf_counter()
-        for _ in range(per_block):
-            env.step(actions)
-        out.append(n * per_block / (time.perf_counter() - t0))
+        env.step(actions)
+        per_block.append(max(1, int(0.5 / max(time.perf_counter() - t0, 1e-6))))
+    out: list[list[float]] = [[] for _ in envs]
+    end = time.perf_counter() + seconds * len(envs)
+    while time.perf_counter() < end or len(out[-1]) < 3:
+        for env, k, rs in zip(envs, per_block, out):
+            t0 = time.perf_counter()
+            for _ in range(k):
+                env.step(actions)
+            rs.append(n * k / (time.perf_counter() - t0))
     return out
 
 
@@ -135,8 +140,7 @@ def main() -> None:
                 local = vortex_gym.VortexVectorEnv(n, **cfg)
                 remote = RemoteVectorEnv(n, connect=endpoint, namespace=ns, timeout=120.0, **cfg)
                 try:
-                    lr = rates(local, n, args.seconds)
-                    rr = rates(remote, n, args.seconds)
+                    lr, rr = rates([local, remote], n, args.seconds)
                 finally:
                     local.close()
                     remote.close()

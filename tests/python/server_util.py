@@ -38,10 +38,19 @@ class Server:
     ``namespace``: shared with other servers (default a fresh one); ``id``: the server id;
     ``listen``: False for a server that only connects (``--mode client --connect ...``);
     ``command``: the program (default the env_server binary; e.g. ``[python, -m,
-    vortex_gym.serve]``); ``extra``: more options (``--mode router --max-envs 0``...).
+    vortex_gym.serve]``); ``env``: more environment variables; ``extra``: more options
+    (``--mode router --max-envs 0``...).
     """
 
-    def __init__(self, *extra: str, namespace: str | None = None, id: str = "pysrv", listen: bool = True, command: list[str] | None = None):
+    def __init__(
+        self,
+        *extra: str,
+        namespace: str | None = None,
+        id: str = "pysrv",
+        listen: bool = True,
+        command: list[str] | None = None,
+        env: dict[str, str] | None = None,
+    ):
         if command is None and not BINARY.exists():
             pytest.fail(f"{BINARY} missing: build it with `cargo build --release -p env_server`")
         self.namespace = namespace or f"py{os.getpid()}x{free_port()}"
@@ -54,7 +63,8 @@ class Server:
             prog = [str(BINARY)] if command is None else [*command]
             if command is not None:
                 args = args[1:]  # python -m vortex_gym.serve takes the options only
-            self.proc = subprocess.Popen([*prog, *args, *extra], stdout=subprocess.PIPE, text=True)
+            environ = None if env is None else {**os.environ, **env}
+            self.proc = subprocess.Popen([*prog, *args, *extra], stdout=subprocess.PIPE, text=True, env=environ)
             lines: queue.Queue[str] = queue.Queue()
             threading.Thread(target=lambda: [lines.put(x) for x in self.proc.stdout], daemon=True).start()
             try:

@@ -1,9 +1,16 @@
 """Load (issue 12): 4 clients x 16 envs on two env_server processes, stepping at the same
 time for a bounded number of steps. Every reply arrives, every client's results equal the
 in-process rollout with the same seeds and actions, and after the clients close, each
-server's memory (RSS, from /proc via psutil) returns to within the stated tolerance of its
-baseline (measured after a warm-up round, which grows the allocator's arenas and Zenoh's
-buffers once)."""
+server's memory (RSS, from /proc via psutil) returns to within TOLERANCE_MB of its baseline.
+
+The baseline is taken after one warm-up round of the same load (thread pools, Zenoh's
+buffers, the allocator's arenas grow once). The servers run with glibc's
+``MALLOC_MMAP_THRESHOLD_=131072``: by default glibc raises its mmap threshold after the first
+large block is freed and from then on keeps freed env buffers (~1 MB each) in its heap, so
+RSS after close plateaus instead of falling (measured: 18 MB after one round, 35-50 MB after
+2-4 rounds, not growing further); with a fixed threshold the buffers go back to the kernel
+on close and any leak would show. The README recommends the same setting for long-running
+servers."""
 
 from __future__ import annotations
 
@@ -13,24 +20,27 @@ import time
 import numpy as np
 import psutil
 import pytest
-from server_util import Server
+from server_util import CHEAP, Server
 
 import vortex_gym
 from vortex_gym.remote import RemoteVectorEnv
 
 CLIENTS, ENVS, STEPS = 4, 16, 12
-# A 24x16x16 grid: ~6k cells per env, so that 32 envs per server are visible in its RSS.
+# The paper's 50x50x50 grid (125k cells, ~1 MB per posterior-sized array per env), so that the
+# 32 envs per server are plainly visible in its RSS.
 CONFIG = {
     "t_opt": 10.0,
     "t_final": 60.0,
     "filter": {"grid": {"axes": [
-        {"lower": 2.0, "upper": 100.0, "n": 24},
-        {"lower": 0.02, "upper": 1.0, "n": 16},
-        {"lower": 0.02, "upper": 1.0, "n": 16},
+        {"lower": 2.0, "upper": 100.0, "n": 50},
+        {"lower": 0.02, "upper": 1.0, "n": 50},
+        {"lower": 0.02, "upper": 1.0, "n": 50},
     ]}},
 }  # fmt: skip
-#: After close, RSS may exceed its baseline by at most this (allocator slack, Zenoh caches).
-TOLERANCE_MB = 16.0
+#: After close, RSS may exceed its baseline by at most this (allocator slack, Zenoh caches;
+#: measured growth over 3 more rounds: 0.3-1.8 MB).
+TOLERANCE_MB = 8.0
+SERVER_ENV = {"MALLOC_MMAP_THRESHOLD_": "131072"}
 
 
 def rss_mb(s: Server) -> float:
@@ -58,33 +68,40 @@ def settle(servers, baseline, seconds=5.0):
 
 
 def test_four_clients_sixteen_envs_two_servers():
-    a = Server(id="load-a")
-    b = Server(namespace=a.namespace, id="load-b")
+    cap = ("--max-envs", str(CLIENTS * ENVS // 2))
+    a = Server(*cap, id="load-a", env=SERVER_ENV)
+    b = Server(*cap, namespace=a.namespace, id="load-b", env=SERVER_ENV)
     try:
         endpoints = [a.endpoint, b.endpoint]
 
-        def client(seed):
+        def client(k):
             return RemoteVectorEnv(ENVS, endpoints=endpoints, namespace=a.namespace, timeout=120.0, **CONFIG)
 
-        warm = client(0)  # the warm-up round: as large as one client's share of the load
-        rollout(warm, 0, 3)
-        warm.close()
-        baseline = settle([a, b], [float("inf")] * 2, 0.0)
-        results: dict[int, list] = {}
-        errors: list[BaseException] = []
-        peak = list(baseline)
+        def round_(seed0, steps):
+            out, errs = {}, []
 
-        def run(k):
-            try:
-                env = client(k)
+            def run(k):
                 try:
-                    results[k] = rollout(env, 100 * k, STEPS)
-                finally:
-                    env.close()
-            except BaseException as e:  # reported below
-                errors.append(e)
+                    env = client(k)
+                    try:
+                        out[k] = rollout(env, seed0 + 100 * k, steps)
+                    finally:
+                        env.close()
+                except BaseException as e:  # reported by the caller
+                    errs.append(e)
 
-        threads = [threading.Thread(target=run, args=(k,)) for k in range(CLIENTS)]
+            return [threading.Thread(target=run, args=(k,)) for k in range(CLIENTS)], out, errs
+
+        warm, _, warm_errors = round_(7, 3)  # the warm-up round: the same load, fewer steps
+        for t in warm:
+            t.start()
+        for t in warm:
+            t.join(timeout=240)
+        assert not warm_errors, warm_errors
+        time.sleep(0.5)
+        baseline = [rss_mb(s) for s in (a, b)]
+        peak = list(baseline)
+        threads, results, errors = round_(0, STEPS)
         for t in threads:
             t.start()
         deadline = time.monotonic() + 240
@@ -98,8 +115,9 @@ def test_four_clients_sixteen_envs_two_servers():
         assert sorted(results) == list(range(CLIENTS))  # every reply arrived
         after = settle([a, b], baseline)
         for s in (a, b):
-            # Every env was freed (the servers host none now): asked through a fresh client.
-            probe = RemoteVectorEnv(1, endpoints=[s.endpoint], namespace=a.namespace, **CONFIG)
+            # Every env was freed: a server started with --max-envs 32 (the load's share)
+            # makes 32 more only if it hosts none.
+            probe = RemoteVectorEnv(32, endpoints=[s.endpoint], namespace=a.namespace, **CHEAP)
             probe.close()
         print(f"RSS MB baseline {baseline}, peak {peak}, after close {after} (tolerance {TOLERANCE_MB})")
         for base, top, end in zip(baseline, peak, after):
