@@ -87,7 +87,7 @@ impl ServeArgs {
 #[derive(Debug)]
 pub enum Running {
     /// An env server.
-    Server(Server),
+    Server(Box<Server>),
     /// A Zenoh router hosting no envs, and its listen endpoints.
     Router(zenoh::Session, Vec<String>),
 }
@@ -102,7 +102,7 @@ impl Running {
             tracing::info!(?listen, "routing (hosting no envs)");
             return Ok(Running::Router(session, listen));
         }
-        Server::start(&args.options()?).map(Running::Server).map_err(|e| e.to_string())
+        Server::start(&args.options()?).map(|s| Running::Server(Box::new(s))).map_err(|e| e.to_string())
     }
 
     /// The line printed on stdout once it serves: `env_server ready: listening on ...`
@@ -167,7 +167,10 @@ mod tests {
         let a = parse(["serve"]).unwrap();
         let o = a.options().unwrap();
         assert_eq!(o.listen, vec![crate::protocol::DEFAULT_LISTEN.to_string()]);
-        assert_eq!((o.mode.as_str(), o.max_envs, o.idle_lease), ("peer", 1024, Some(Duration::from_secs(600))));
+        assert_eq!(
+            (o.mode.as_str(), o.max_envs, o.idle_lease),
+            ("peer", 1024, Some(Duration::from_secs(600)))
+        );
         assert!(!a.route_only());
         let c = parse(["serve", "--mode", "client", "--connect", "tcp/10.0.0.1:7447"]).unwrap();
         assert!(c.options().unwrap().listen.is_empty(), "a client listens nowhere by default");

@@ -542,12 +542,8 @@ impl RemoteVector {
                 cause: Box::new(c),
             },
         };
-        let pending: Vec<Result<Pending<'_>>> = self
-            .parts
-            .iter()
-            .zip(requests)
-            .map(|(b, r)| b.conn.send(op, r, b.conn.timeout))
-            .collect();
+        let pending: Vec<Result<Pending<'_>>> =
+            self.parts.iter().zip(requests).map(|(b, r)| b.conn.send(op, r, b.conn.timeout)).collect();
         let mut out = Vec::with_capacity(pending.len());
         let mut first_err = None;
         for (j, p) in pending.into_iter().enumerate() {

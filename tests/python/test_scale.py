@@ -274,3 +274,18 @@ def test_serve_refuses_bad_options():
     assert p.returncode == 2 and "--lease-secs" in p.stderr, p.stderr
     p = subprocess.run([sys.executable, "-m", "vortex_gym.serve", "--mode", "bridge"], capture_output=True, text=True, timeout=30)
     assert p.returncode == 2 and "bridge" in p.stderr and "router" in p.stderr, p.stderr
+
+
+def test_unreachable_endpoint_and_bad_arguments(pair):
+    a, _ = pair
+    closed = f"tcp/127.0.0.1:{free_port()}"
+    t0 = time.monotonic()
+    with pytest.raises(vortex_gym.ServerError, match=rf"endpoints\[1\]|{closed}"):
+        RemoteVectorEnv(2, endpoints=[a.endpoint, closed], namespace=a.namespace, timeout=2.0, **CHEAP)
+    assert time.monotonic() - t0 < 4.0
+    with pytest.raises(vortex_gym.ConfigError, match="endpoints"):
+        RemoteVectorEnv(2, endpoints=[], namespace=a.namespace)
+    with pytest.raises(vortex_gym.ConfigError, match="same argument"):
+        RemoteVectorEnv(2, endpoints=[a.endpoint], connect=a.endpoint)
+    with pytest.raises(vortex_gym.ConfigError, match="num_envs"):
+        RemoteVectorEnv(0, endpoints=[a.endpoint], namespace=a.namespace)

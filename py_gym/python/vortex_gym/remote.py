@@ -240,7 +240,10 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         each and the client id (lease token) of that session."""
         tag = uuid.uuid4().hex
         for k, endpoint in enumerate(self.endpoints):
-            self._sessions.append(zenoh.open(_zenoh_config([endpoint])))
+            try:
+                self._sessions.append(zenoh.open(_zenoh_config([endpoint])))
+            except Exception as err:  # zenoh.ZError: unreachable, or not an endpoint
+                raise ServerError(f"cannot connect to `{endpoint}` (endpoints[{k}]): {err}") from None
             cid = f"py-{tag}-{k}"
             self._tokens.append(self._sessions[-1].liveliness().declare_token(f"vortex/{self.namespace}/clients/{cid}"))
         deadline = time.monotonic() + self.timeout
