@@ -66,7 +66,8 @@ class Server:
             environ = None if env is None else {**os.environ, **env}
             self.proc = subprocess.Popen([*prog, *args, *extra], stdout=subprocess.PIPE, text=True, env=environ)
             lines: queue.Queue[str] = queue.Queue()
-            threading.Thread(target=lambda: [lines.put(x) for x in self.proc.stdout], daemon=True).start()
+            self._reader = threading.Thread(target=lambda: [lines.put(x) for x in self.proc.stdout], daemon=True)
+            self._reader.start()
             try:
                 line = lines.get(timeout=30)
             except queue.Empty:
@@ -86,6 +87,10 @@ class Server:
         if self.proc.poll() is None:
             self.proc.kill()
         self.proc.wait(timeout=10)
+        # The reader ends at the pipe's EOF; then close the pipe (no ResourceWarning later).
+        self._reader.join(timeout=5)
+        if not self._reader.is_alive() and self.proc.stdout is not None:
+            self.proc.stdout.close()
 
 
 def open_session(endpoint: str) -> zenoh.Session:

@@ -29,6 +29,7 @@ __all__ = [
     "Env",
     "Batch",
     "Policy",
+    "serve",
     "__version__",
 ]
 __version__: str
