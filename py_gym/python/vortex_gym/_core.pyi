@@ -29,6 +29,7 @@ __all__ = [
     "Env",
     "Batch",
     "Policy",
+    "serve",
     "__version__",
 ]
 __version__: str
@@ -117,3 +118,5 @@ class Policy:
     def act_env(self, env: Env, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float64]: ...
     def act_batch(self, batch: Batch, i: int, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float64]: ...
     def last_plan(self) -> dict[str, Any] | None: ...
+
+def serve(argv: list[str], stop_after: float | None = None) -> None: ...
