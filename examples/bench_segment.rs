@@ -244,7 +244,7 @@ struct Start {
     map: Vec<f64>,
     node: usize,
     rng: env_core::Rng,
-    action: [f64; 2],
+    action: env_core::env::Action,
     rho: f64,
     radius: f64,
 }
@@ -255,7 +255,7 @@ fn start(cfg: &EnvConfig, seed: u64, rho: f64, radius: f64) -> Result<(Start, En
     let mut obs = vec![0.0; env.obs_dim()];
     env.reset(Some(seed), &mut obs).map_err(err)?;
     // The formation the env applies for the action of (ρ, R) (the affine map may round).
-    let action = formation_to_action(&cfg.action, rho, radius);
+    let action = formation_to_action(&cfg.action, rho, radius, cfg.control.direction);
     let ((rho, radius), _) = env.action_to_formation(&action);
     // Replay the reset's draws on a fresh stream: the truth is fixed (no draw), then the
     // start states, then the initial node.

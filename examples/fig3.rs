@@ -79,7 +79,7 @@ fn curve(eps: f64, centring: Centring) -> Result<serde_json::Value, String> {
         model: AnyFlow::Rankine(RankineVortex),
         dynamics: DynamicsConfig::default(),
         control: &control,
-        action: ActionBounds { rho: [0.0, RHO_MAX], radius: [RADIUS, RADIUS] },
+        action: ActionBounds { rho: [0.0, RHO_MAX], radius: [RADIUS, RADIUS], ..ActionBounds::default() },
         gramian: GramianConfig { centring, control: ControlFlow::Estimate, ..Default::default() },
     };
     let plan = planner.plan(&input).map_err(|e| e.to_string())?;

@@ -125,7 +125,7 @@ fn run(seed: u64, out_dir: &str) -> Result<(), String> {
     let n = env.config().n_vehicles;
     let mut traj: Vec<Vec<[f64; 2]>> = env.closed_loop().states().iter().map(|s| vec![[s.x, s.y]]).collect();
     let mut plans: Vec<Plan> = Vec::new();
-    let mut action = [0.0; 2];
+    let mut action = baselines::Action::from([0.0; 2]);
     let mut early: Option<Value> = None;
     println!("seed {seed}: truth {:?}, initial estimate {:?}", env.info().truth, env.info().map);
     for step in 0.. {

@@ -67,7 +67,7 @@ struct Every {
     inner: Box<dyn Policy>,
     every: usize,
     count: usize,
-    last: [f64; 2],
+    last: baselines::Action,
 }
 
 impl Policy for Every {
@@ -78,7 +78,7 @@ impl Policy for Every {
         self.count = 0;
         self.inner.reset(seed);
     }
-    fn act(&mut self, obs: &[f32], view: &AgentView<'_>) -> baselines::Result<[f64; 2]> {
+    fn act(&mut self, obs: &[f32], view: &AgentView<'_>) -> baselines::Result<baselines::Action> {
         if self.count % self.every == 0 {
             self.last = self.inner.act(obs, view)?;
         }
@@ -100,7 +100,7 @@ fn policy(spec: &str, every: usize) -> Result<Box<dyn Policy>, String> {
     } else {
         parse_policy(spec).map_err(|e| e.to_string())?
     };
-    Ok(Box::new(Every { inner, every, count: 0, last: [0.0; 2] }))
+    Ok(Box::new(Every { inner, every, count: 0, last: [0.0; 2].into() }))
 }
 
 /// One episode: the error after reset and after every segment.

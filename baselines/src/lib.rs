@@ -12,7 +12,9 @@
 //! | [`RandomPolicy`] | a formation drawn uniformly from the action box at every decision (seeded) |
 //!
 //! Every policy implements [`Policy`]: the observation and the environment's
-//! [`AgentView`] in, an action in `[−1, 1]²` out. The view holds what an agent could know
+//! [`AgentView`] in, an [`Action`] in `[−1, 1]^d` out (`d = 2`, `(ρ, R)`; `d = 3` with
+//! `action.turn = "agent"`, the third component's sign the turning direction: the policies
+//! here turn `control.direction`, the planner's paper sign). The view holds what an agent could know
 //! (vehicle states, the posterior and its MAP, the settings of the closed loop) and never
 //! the true flow, so no policy can read the truth: that is enforced by the types. The same
 //! trait drives the Rust rollouts (`examples/rollout.rs`, `examples/policy_study.rs`), the
@@ -44,6 +46,7 @@ pub use planner::{
 };
 pub use policy::{FixedPolicy, HysteresisPlanner, RandomPolicy, parse_policy};
 
+pub use env_core::env::Action;
 use env_core::env::AgentView;
 
 /// A decision rule of the environment: observation and agent view in, action out.
@@ -51,8 +54,9 @@ use env_core::env::AgentView;
 /// Call [`Policy::reset`] after every [`env_core::env::Env::reset`] (with the same seed) and
 /// [`Policy::act`] before every [`env_core::env::Env::step`], with the observation the
 /// environment wrote and its [`env_core::env::Env::agent_view`]. The action is in
-/// `[−1, 1]²` and maps affinely to the physical formation `(ρ, R)` within
-/// `view.action` ([`env_core::env::formation_to_action`]).
+/// `[−1, 1]^d` (`d = view.action.dim()`) and maps affinely to the physical formation
+/// `(ρ, R)` within `view.action`, plus the turn sign when `d = 3`
+/// ([`env_core::env::formation_to_action`]).
 ///
 /// The trait is object safe (`Box<dyn Policy>`) and `Send`, so servers and thread pools can
 /// hold policies.
@@ -69,7 +73,7 @@ pub trait Policy: Send {
     /// The action for the decision at `view.time`. `obs` is the environment's observation
     /// vector (layout in [`env_core::env`]); `view` what the agent may know. Errors name the
     /// cause (a formation outside the action bounds, a bad setting), never panic.
-    fn act(&mut self, obs: &[f32], view: &AgentView<'_>) -> Result<[f64; 2]>;
+    fn act(&mut self, obs: &[f32], view: &AgentView<'_>) -> Result<Action>;
 
     /// The planner's analysis behind the last action (every candidate and its gramian
     /// metrics), for policies that plan; `None` otherwise (default).
@@ -85,7 +89,7 @@ impl<P: Policy + ?Sized> Policy for Box<P> {
     fn reset(&mut self, seed: Option<u64>) {
         (**self).reset(seed);
     }
-    fn act(&mut self, obs: &[f32], view: &AgentView<'_>) -> Result<[f64; 2]> {
+    fn act(&mut self, obs: &[f32], view: &AgentView<'_>) -> Result<Action> {
         (**self).act(obs, view)
     }
     fn last_plan(&self) -> Option<&Plan> {

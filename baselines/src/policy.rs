@@ -4,7 +4,8 @@
 use crate::planner::ObservabilityPlanner;
 use crate::{Policy, Result};
 use env_core::Error;
-use env_core::env::{AgentView, formation_to_action};
+use crate::Action;
+use env_core::env::{AgentView, TurnChoice, formation_to_action};
 use rand::{RngExt, SeedableRng};
 
 /// Always the same formation `χ = (ρ, R)`.
@@ -46,7 +47,7 @@ impl Policy for FixedPolicy {
         format!("fixed:{},{}", self.rho, self.radius)
     }
 
-    fn act(&mut self, _obs: &[f32], view: &AgentView<'_>) -> Result<[f64; 2]> {
+    fn act(&mut self, _obs: &[f32], view: &AgentView<'_>) -> Result<Action> {
         let [lo, hi] = view.action.rho;
         if !(lo <= self.rho && self.rho <= hi) {
             return Err(Error::config("fixed.rho", self.rho, format!("[{lo}, {hi}] (the action bounds)")));
@@ -59,12 +60,14 @@ impl Policy for FixedPolicy {
                 format!("[{lo}, {hi}] (the action bounds)"),
             ));
         }
-        Ok(formation_to_action(&view.action, self.rho, self.radius))
+        Ok(formation_to_action(&view.action, self.rho, self.radius, view.control.direction))
     }
 }
 
-/// An action drawn uniformly from `[−1, 1]²` at every decision: `ρ` and `R` uniform within
-/// the action bounds.
+/// An action drawn uniformly from `[−1, 1]^d` at every decision: `ρ` and `R` uniform within
+/// the action bounds (and with `action.turn = "agent"` a third uniform component, so either
+/// turning direction with probability ½; drawn after the first two, so the `(ρ, R)` draws
+/// of the default action are unchanged).
 ///
 /// The stream is ChaCha8 seeded with `seed`; [`Policy::reset`] with an episode seed `s`
 /// restarts it on stream `s` (so episode `s` draws the same actions whatever ran before),
@@ -100,10 +103,13 @@ impl Policy for RandomPolicy {
         }
     }
 
-    fn act(&mut self, _obs: &[f32], _view: &AgentView<'_>) -> Result<[f64; 2]> {
+    fn act(&mut self, _obs: &[f32], view: &AgentView<'_>) -> Result<Action> {
         let a = 2.0 * self.rng.random::<f64>() - 1.0;
         let b = 2.0 * self.rng.random::<f64>() - 1.0;
-        Ok([a, b])
+        Ok(match view.action.turn {
+            TurnChoice::Agent => [a, b, 2.0 * self.rng.random::<f64>() - 1.0].into(),
+            _ => [a, b].into(),
+        })
     }
 }
 
@@ -126,7 +132,7 @@ impl Policy for RandomPolicy {
 pub struct HysteresisPlanner {
     planner: ObservabilityPlanner,
     margin: f64,
-    held: Option<(f64, f64, [f64; 2])>,
+    held: Option<(f64, f64, Action)>,
 }
 
 impl HysteresisPlanner {
@@ -150,7 +156,7 @@ impl Policy for HysteresisPlanner {
         self.held = None;
     }
 
-    fn act(&mut self, obs: &[f32], view: &AgentView<'_>) -> Result<[f64; 2]> {
+    fn act(&mut self, obs: &[f32], view: &AgentView<'_>) -> Result<Action> {
         let action = self.planner.act(obs, view)?;
         let plan = self.planner.last_plan().expect("the planner keeps its plan");
         let best = &plan.candidates[plan.chosen];

@@ -136,7 +136,7 @@ fn hysteresis_zero_is_the_planner_and_a_huge_margin_leaves_only_singular_formati
         let mut obs = vec![0.0; env.obs_dim()];
         env.reset(Some(5), &mut obs).unwrap();
         policy.reset(Some(5));
-        let mut out: Vec<([f64; 2], bool)> = vec![];
+        let mut out: Vec<(baselines::Action, bool)> = vec![];
         for _ in 0..8 {
             let a = policy.act(&obs, &env.agent_view()).unwrap();
             let plan = policy.last_plan().unwrap();
@@ -160,7 +160,7 @@ fn hysteresis_zero_is_the_planner_and_a_huge_margin_leaves_only_singular_formati
         // A move happens only away from a formation that turned singular.
         assert!(w[0].0 == w[1].0 || w[1].1, "{held:?}");
     }
-    let moves = |a: &[([f64; 2], bool)]| a.windows(2).filter(|w| w[0].0 != w[1].0).count();
+    let moves = |a: &[(baselines::Action, bool)]| a.windows(2).filter(|w| w[0].0 != w[1].0).count();
     assert!(moves(&held) < moves(&planner), "held {held:?}, planner {planner:?}");
     assert_eq!(parse_policy("hysteresis:0.5").unwrap().name(), "hysteresis:0.5");
     assert!(parse_policy("hysteresis:-1").is_err());

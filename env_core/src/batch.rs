@@ -1,7 +1,7 @@
 //! Many environments stepped at once on a thread pool.
 //!
 //! A [`Batch`] owns `n` [`Env`]s (each with its own config; all with the same observation
-//! length) and a rayon pool. [`Batch::step`] validates first — every buffer length, every
+//! length and action dimension) and a rayon pool. [`Batch::step`] validates first — every buffer length, every
 //! env's action (a NaN anywhere is an [`Error::Action`] naming the env) and every env's
 //! episode state — and no env moves when that fails. It then steps all envs in parallel,
 //! writing observations, rewards and flags into the caller's buffers.
@@ -94,6 +94,7 @@ fn step_one(
             AutoReset::SameStep => {
                 final_row.copy_from_slice(row);
                 slot.final_info.clone_from(env.info());
+                slot.final_marginals.clone_from(&env.summary().marginals);
                 slot.has_final = true;
                 slot.was_reset = true;
                 env.reset(None, row).map_err(|e| e.in_env(i))?;
@@ -114,6 +115,8 @@ struct Slot {
     /// SameStep: the env ended in the last call (its final obs/info are kept).
     has_final: bool,
     final_info: StepInfo,
+    /// SameStep: the 1-D marginal posteriors at the end of the episode that ended.
+    final_marginals: Vec<Vec<f64>>,
 }
 
 /// A batch of environments (see the [module docs](self)).
@@ -122,6 +125,7 @@ pub struct Batch {
     slots: Vec<Slot>,
     final_obs: Vec<f32>,
     obs_dim: usize,
+    action_dim: usize,
     autoreset: AutoReset,
     pool: rayon::ThreadPool,
 }
@@ -134,6 +138,11 @@ impl std::fmt::Debug for Batch {
             .field("autoreset", &self.autoreset)
             .finish()
     }
+}
+
+/// The `action.turn` giving actions of `dim` components, for error messages.
+fn configs_turn(dim: usize) -> &'static str {
+    if dim == 3 { "`agent`" } else { "`fixed`" }
 }
 
 /// Whether env `k` of `envs` was built from a config equal to `cfg`.
@@ -150,14 +159,22 @@ impl Batch {
             return Err(Error::config("num_envs", 0, "at least 1"));
         }
         let obs_dim = configs[0].obs_dim();
+        let action_dim = configs[0].action_dim();
         let mut envs: Vec<Env> = Vec::with_capacity(configs.len());
         let mut validated: Vec<usize> = Vec::new();
         for (i, cfg) in configs.into_iter().enumerate() {
+            if cfg.action_dim() != action_dim {
+                return Err(Error::config(
+                    format!("envs[{i}].action.turn"),
+                    cfg.action.turn.name(),
+                    format!("{} (the same action dimension in every env of a batch)", configs_turn(action_dim)),
+                ));
+            }
             if cfg.obs_dim() != obs_dim {
                 return Err(Error::config(
                     format!("envs[{i}].n_vehicles"),
                     cfg.n_vehicles,
-                    format!("{} (the same N in every env of a batch)", (obs_dim - 13) / 4),
+                    format!("{} (the same N in every env of a batch)", (obs_dim - 11 - action_dim) / 4),
                 ));
             }
             // Validate each distinct config once (a batch usually repeats one config): a
@@ -182,6 +199,7 @@ impl Batch {
             slots: vec![Slot::default(); n],
             final_obs: vec![0.0; n * obs_dim],
             obs_dim,
+            action_dim,
             autoreset,
             pool,
         })
@@ -203,6 +221,10 @@ impl Batch {
     /// Observation length of every env.
     pub fn obs_dim(&self) -> usize {
         self.obs_dim
+    }
+    /// Number of action components of every env (2, or 3 with `action.turn = "agent"`).
+    pub fn action_dim(&self) -> usize {
+        self.action_dim
     }
     /// The autoreset mode.
     pub fn autoreset(&self) -> AutoReset {
@@ -237,6 +259,11 @@ impl Batch {
     /// SameStep: the final info of env `i` if it ended in the last call.
     pub fn final_info(&self, i: usize) -> Option<&StepInfo> {
         self.slots[i].has_final.then_some(&self.slots[i].final_info)
+    }
+    /// SameStep: the 1-D marginal posteriors (one per parameter axis) at the end of env
+    /// `i`'s episode if it ended in the last call (the `marginals` of its final observation).
+    pub fn final_marginals(&self, i: usize) -> Option<&[Vec<f64>]> {
+        self.slots[i].has_final.then_some(self.slots[i].final_marginals.as_slice())
     }
 
     /// Resets every env (env `i` seeded `seed + i` when a seed is given), writing the
@@ -286,7 +313,11 @@ impl Batch {
                         slot.has_final = false;
                         return Ok(());
                     }
-                    *slot = Slot { final_info: std::mem::take(&mut slot.final_info), ..Slot::default() };
+                    *slot = Slot {
+                        final_info: std::mem::take(&mut slot.final_info),
+                        final_marginals: std::mem::take(&mut slot.final_marginals),
+                        ..Slot::default()
+                    };
                     slot.was_reset = true;
                     let opts = options.get(i).unwrap_or(&none);
                     env.reset_with(seeds[i], opts, row).map_err(|e| e.in_env(i))
@@ -302,7 +333,7 @@ impl Batch {
         self.envs[i].needs_reset()
     }
 
-    /// Steps every env with its action (`actions`: `len × 2`, row-major), writing
+    /// Steps every env with its action (`actions`: `len × action_dim`, row-major), writing
     /// observations (`len × obs_dim`), rewards and flags (`len` each). Every action is
     /// checked before any env moves.
     pub fn step(
@@ -314,14 +345,15 @@ impl Batch {
         truncated: &mut [bool],
     ) -> Result<()> {
         let n = self.envs.len();
-        self.check_len("actions", actions.len(), 2 * n)?;
+        let ad = self.action_dim;
+        self.check_len("actions", actions.len(), ad * n)?;
         self.check_len("obs", obs.len(), n * self.obs_dim)?;
         self.check_len("rewards", rewards.len(), n)?;
         self.check_len("terminated", terminated.len(), n)?;
         self.check_len("truncated", truncated.len(), n)?;
-        for (i, (a, env)) in actions.chunks_exact(2).zip(&self.envs).enumerate() {
+        for (i, (a, env)) in actions.chunks_exact(ad).zip(&self.envs).enumerate() {
             // An env about to autoreset ignores its action, but a NaN is still refused.
-            Env::check_action(a).map_err(|e| e.in_env(i))?;
+            env.check_action(a).map_err(|e| e.in_env(i))?;
             if !self.slots[i].pending && env.needs_reset() {
                 return Err(Error::EpisodeFinished { env: Some(i) });
             }
@@ -340,7 +372,7 @@ impl Batch {
                     i,
                     &mut envs[i],
                     &mut slots[i],
-                    &actions[2 * i..2 * i + 2],
+                    &actions[ad * i..ad * (i + 1)],
                     &mut obs[row.clone()],
                     &mut final_obs[row],
                     (&mut rewards[i], &mut terminated[i], &mut truncated[i]),
@@ -355,7 +387,7 @@ impl Batch {
             (
                 envs.par_iter_mut(),
                 slots.par_iter_mut(),
-                actions.par_chunks(2),
+                actions.par_chunks(ad),
                 obs.par_chunks_mut(d),
                 final_obs.par_chunks_mut(d),
                 rewards.par_iter_mut(),

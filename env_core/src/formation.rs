@@ -208,6 +208,11 @@ impl FormationControl {
         self.omega0 = self.omega0.signum() / radius;
     }
 
+    /// Changes the turning direction (the sign of `ω₀`) keeping `ρ` and `R`.
+    pub fn set_direction(&mut self, direction: TurnDirection) {
+        self.omega0 = direction.sign() * self.omega0.abs();
+    }
+
     /// Circle radius `R = |ω₀|⁻¹` (length).
     pub fn radius(&self) -> f64 {
         1.0 / self.omega0.abs()

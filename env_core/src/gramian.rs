@@ -546,6 +546,11 @@ impl<F: FlowModel + Clone> ClosedLoopSystem<F> {
         Ok(())
     }
 
+    /// Changes the candidate's turning direction (the sign of `ω₀`), keeping `χ`.
+    pub fn set_direction(&mut self, direction: crate::formation::TurnDirection) {
+        self.template.control_mut().set_direction(direction);
+    }
+
     /// Replaces the estimate `Ω̂` the controller uses in every run (e.g. the truth, for a
     /// gramian of a known flow).
     pub fn set_estimate(&mut self, estimate: &[f64]) -> Result<()> {

@@ -137,9 +137,9 @@ proptest! {
         lo in 0.0..100.0f64, width in 1e-3..200.0f64, rlo in 0.1..50.0f64, rwidth in 1e-3..100.0f64,
         u in 0.0..=1.0f64, v in 0.0..=1.0f64,
     ) {
-        let bounds = ActionBounds { rho: [lo, lo + width], radius: [rlo, rlo + rwidth] };
+        let bounds = ActionBounds { rho: [lo, lo + width], radius: [rlo, rlo + rwidth], ..ActionBounds::default() };
         let (rho, radius) = (lo + u * width, rlo + v * rwidth);
-        let a = formation_to_action(&bounds, rho, radius);
+        let a = formation_to_action(&bounds, rho, radius, Default::default());
         // The action is a float32 value inside the box ...
         prop_assert!(a.iter().all(|&x| f64::from(x as f32) == x && (-1.0..=1.0).contains(&x)));
         // ... that maps back to the formation within half an f32 step of the span, unclipped.
@@ -148,8 +148,8 @@ proptest! {
         prop_assert!((r2 - rho).abs() <= 1e-7 * width + 1e-12, "{} vs {}", r2, rho);
         prop_assert!((rad2 - radius).abs() <= 1e-7 * rwidth + 1e-12, "{} vs {}", rad2, radius);
         // And the action of the mapped formation is the action again, to one f32 step.
-        let back = formation_to_action(&bounds, r2, rad2);
-        for (x, y) in a.iter().zip(back) {
+        let back = formation_to_action(&bounds, r2, rad2, Default::default());
+        for (x, y) in a.iter().zip(back.iter()) {
             prop_assert!((x - y).abs() <= 2.0 * f64::from(f32::EPSILON), "{} vs {}", x, y);
         }
     }

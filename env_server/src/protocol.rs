@@ -159,15 +159,15 @@ pub struct SpecReply {
     pub num_envs: usize,
     /// Observation length per env.
     pub obs_dim: usize,
-    /// Action length per env (2).
+    /// Action length per env (2; 3 with `action.turn = "agent"`).
     pub action_dim: usize,
     /// Observation lower bounds (`f32`, `obs_dim`).
     pub obs_low: ByteBuf,
     /// Observation upper bounds (`f32`, `obs_dim`).
     pub obs_high: ByteBuf,
-    /// Action lower bounds (`f64`, `action_dim`: `[-1, -1]`).
+    /// Action lower bounds (`f64`, `action_dim`: `[-1, -1]`, or `[-1, -1, -1]`).
     pub action_low: ByteBuf,
-    /// Action upper bounds (`f64`, `action_dim`: `[1, 1]`).
+    /// Action upper bounds (`f64`, `action_dim`: `[1, 1]`, or `[1, 1, 1]`).
     pub action_high: ByteBuf,
     /// The physical formation the action box maps to.
     pub formation: FormationBounds,

@@ -129,7 +129,11 @@ impl Failure {
         )
     }
     fn action(cause: impl Into<String>) -> Self {
-        Failure::new(ErrorKind::Action, cause, "send `actions` as num_envs × 2 finite f64, little-endian")
+        Failure::new(
+            ErrorKind::Action,
+            cause,
+            "send `actions` as num_envs × action_dim (the spec's; 2, or 3 with action.turn = agent) finite f64, little-endian",
+        )
     }
 }
 
@@ -361,11 +365,11 @@ fn spec(state: &State, env_id: u64, batch: &Batch) -> p::SpecReply {
         server_id: state.id.clone(),
         num_envs: batch.len(),
         obs_dim: batch.obs_dim(),
-        action_dim: env_core::env::action::ACTION_DIM,
+        action_dim: batch.action_dim(),
         obs_low: p::f32_bytes(&lo),
         obs_high: p::f32_bytes(&hi),
-        action_low: p::f64_bytes(&[-1.0; 2]),
-        action_high: p::f64_bytes(&[1.0; 2]),
+        action_low: p::f64_bytes(&vec![-1.0; batch.action_dim()]),
+        action_high: p::f64_bytes(&vec![1.0; batch.action_dim()]),
         formation: p::FormationBounds { rho: cfg.action.rho, radius: cfg.action.radius },
         autoreset: batch.autoreset(),
         threads: batch.threads(),
@@ -499,11 +503,12 @@ fn step(state: &State, r: &p::StepRequest) -> Result<p::StepReply, Failure> {
     state.with_hosted(r.env_id, |h| {
         let n = h.batch.len();
         let actions = p::f64s("actions", &r.actions).map_err(Failure::action)?;
-        if actions.len() != 2 * n {
+        let ad = h.batch.action_dim();
+        if actions.len() != ad * n {
             return Err(Failure::action(format!(
-                "`actions`: {} values, expected {} ({n} envs × 2)",
+                "`actions`: {} values, expected {} ({n} envs × {ad})",
                 actions.len(),
-                2 * n
+                ad * n
             )));
         }
         let Hosted { batch, obs, rewards, terminated, truncated, policies, .. } = h;
@@ -595,15 +600,15 @@ fn plan(state: &State, r: p::PlanRequest) -> Reply {
         }
         let Hosted { batch, obs, policies, .. } = h;
         let set = policies.get_mut(&r.policy).expect("inserted above");
-        let d = batch.obs_dim();
-        let mut actions = vec![0.0; 2 * n];
+        let (d, ad) = (batch.obs_dim(), batch.action_dim());
+        let mut actions = vec![0.0; ad * n];
         for i in 0..n {
             if batch.needs_reset(i) {
                 continue;
             }
             let env = &batch.envs()[i];
             let a = set[i].act(&obs[i * d..(i + 1) * d], &env.agent_view()).map_err(|e| e.in_env(i))?;
-            actions[2 * i..2 * i + 2].copy_from_slice(&a);
+            actions[ad * i..ad * (i + 1)].copy_from_slice(&a);
         }
         Ok(p::encode(&p::PlanReply {
             v: p::VERSION,

@@ -48,7 +48,7 @@ fn plan_dict<'py>(py: Python<'py>, plan: &Plan) -> PyResult<Bound<'py, PyDict>> 
     d.set_item("score", col(&|c| c.score))?;
     d.set_item("chosen", plan.chosen)?;
     d.set_item("fallback", plan.fallback)?;
-    d.set_item("action", PyArray1::from_slice(py, &plan.action))?;
+    d.set_item("action", PyArray1::from_slice(py, plan.action.as_slice()))?;
     Ok(d)
 }
 
@@ -112,7 +112,7 @@ impl PyPolicy {
         let view = env.inner.agent_view();
         let policy = self.policy();
         let a = detached(py, move || policy.act(obs, &view))?;
-        Ok(PyArray1::from_slice(py, &a))
+        Ok(PyArray1::from_slice(py, a.as_slice()))
     }
 
     /// The action for env `i` of `batch` now.
@@ -131,7 +131,7 @@ impl PyPolicy {
         let view = env.agent_view();
         let policy = self.policy();
         let a = detached(py, move || policy.act(obs, &view))?;
-        Ok(PyArray1::from_slice(py, &a))
+        Ok(PyArray1::from_slice(py, a.as_slice()))
     }
 
     /// The planner's last analysis (a dict of arrays: rho, radius, xi, score, chosen,

@@ -96,6 +96,12 @@ impl PyBatch {
         self.inner.obs_dim()
     }
 
+    /// Number of action components of every env (2, or 3 with `action.turn = "agent"`).
+    #[getter]
+    fn action_dim(&self) -> usize {
+        self.inner.action_dim()
+    }
+
     /// Threads of the pool.
     #[getter]
     fn threads(&self) -> usize {
@@ -152,15 +158,23 @@ impl PyBatch {
         mut terminated: PyReadwriteArray1<'_, bool>,
         mut truncated: PyReadwriteArray1<'_, bool>,
     ) -> PyResult<()> {
+        let ad = self.inner.action_dim();
         let bad_actions = || {
             to_py(env_core::Error::config(
                 "actions",
                 "a non-C-contiguous array",
-                "a C-contiguous (n, 2) array",
+                format!("a C-contiguous (n, {ad}) array"),
             ))
         };
         if !actions.is_c_contiguous() {
             return Err(bad_actions());
+        }
+        if actions.shape()[1] != ad {
+            return Err(crate::error::ActionError::new_err(format!(
+                "invalid `actions`: shape {:?}: allowed shape (n, {ad}) (action.turn = {})",
+                actions.shape(),
+                if ad == 3 { "agent" } else { "fixed" }
+            )));
         }
         let actions = actions.as_slice().map_err(|_| bad_actions())?;
         let obs = contiguous(&mut obs, "obs")?;
@@ -197,6 +211,35 @@ impl PyBatch {
     fn final_info<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Option<Bound<'py, PyDict>>> {
         self.check_index(i)?;
         self.inner.final_info(i).map(|info| crate::env::info_dict(py, info)).transpose()
+    }
+
+    /// Writes the 1-D marginal posteriors of every env after the last call into `out`
+    /// `(n, n_1 + n_2 + ...)` float32: row `i` the marginals of env `i`, axis after axis
+    /// (the `marginal_*` entries of the dict observation).
+    fn marginals_into(&self, mut out: PyReadwriteArray2<'_, f32>) -> PyResult<()> {
+        let n = self.inner.len();
+        let width: usize = self.inner.envs().first().map_or(0, |e| e.summary().marginals.iter().map(Vec::len).sum());
+        if out.shape() != [n, width] {
+            return Err(to_py(env_core::Error::config(
+                "marginals",
+                format!("an array of shape {:?}", out.shape()),
+                format!("shape ({n}, {width})"),
+            )));
+        }
+        let out = contiguous(&mut out, "marginals")?;
+        for (row, env) in out.chunks_exact_mut(width.max(1)).zip(self.inner.envs()) {
+            for (o, &p) in row.iter_mut().zip(env.summary().marginals.iter().flatten()) {
+                *o = p as f32;
+            }
+        }
+        Ok(())
+    }
+
+    /// SameStep: the 1-D marginal posteriors (one float64 array per axis) at the end of env
+    /// `i`'s episode if it ended in the last call, else None.
+    fn final_marginals<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Option<Vec<Bound<'py, PyArray1<f64>>>>> {
+        self.check_index(i)?;
+        Ok(self.inner.final_marginals(i).map(|ms| ms.iter().map(|m| PyArray1::from_slice(py, m)).collect()))
     }
 
     /// The info of env `i` as a dict.

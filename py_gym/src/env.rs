@@ -65,16 +65,18 @@ pub fn info_dict<'py>(py: Python<'py>, info: &StepInfo) -> PyResult<Bound<'py, P
     Ok(d)
 }
 
-/// Extracts a finite action of shape (2,) or raises `ActionError` naming the problem.
-pub fn action_of(action: &PyReadonlyArray1<'_, f64>) -> PyResult<[f64; 2]> {
+/// Extracts an action of shape `(action_dim,)` or raises `ActionError` naming the problem
+/// (the values are checked by the env).
+pub fn action_of(action: &PyReadonlyArray1<'_, f64>, action_dim: usize) -> PyResult<env_core::env::Action> {
     let a = action.as_slice().map_err(|_| ActionError::new_err("action: a contiguous array is needed"))?;
-    if a.len() != 2 {
+    if a.len() != action_dim {
+        let what = if action_dim == 3 { "(rho, radius, turn)" } else { "(rho, radius)" };
         return Err(ActionError::new_err(format!(
-            "invalid `action`: shape ({},): allowed shape (2,) = (rho, radius) in [-1, 1]",
+            "invalid `action`: shape ({},): allowed shape ({action_dim},) = {what} in [-1, 1]",
             a.len()
         )));
     }
-    Ok([a[0], a[1]])
+    env_core::env::Action::from_slice(a).map_err(to_py)
 }
 
 #[pymethods]
@@ -92,10 +94,16 @@ impl PyEnv {
         Ok(Self { inner })
     }
 
-    /// Length of the observation vector, 13 + 4 N.
+    /// Length of the observation vector, 13 + 4 N (11 + 4 N + action_dim).
     #[getter]
     fn obs_dim(&self) -> usize {
         self.inner.obs_dim()
+    }
+
+    /// Number of action components: 2 `(rho, radius)`, or 3 with `action.turn = "agent"`.
+    #[getter]
+    fn action_dim(&self) -> usize {
+        self.inner.action_dim()
     }
 
     /// Number of vehicles N.
@@ -152,7 +160,7 @@ impl PyEnv {
         py: Python<'py>,
         action: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Bound<'py, PyTuple>> {
-        let a = action_of(&action)?;
+        let a = action_of(&action, self.inner.action_dim())?;
         let mut obs = vec![0.0_f32; self.inner.obs_dim()];
         let env = &mut self.inner;
         let (obs, (reward, terminated, truncated)) =

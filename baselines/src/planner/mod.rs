@@ -106,7 +106,8 @@ impl ObservabilityPlanner {
         let candidates = sweep::evaluate(cfg, view)?;
         let (chosen, fallback) = choose(&candidates);
         let c = &candidates[chosen];
-        let action = formation_to_action(&view.action, c.rho, c.radius);
+        // The paper's sign: the planner plans and flies `control.direction`.
+        let action = formation_to_action(&view.action, c.rho, c.radius, view.control.direction);
         Ok(Plan {
             time: view.time,
             estimate: view.estimate.to_vec(),
@@ -134,7 +135,7 @@ impl Policy for ObservabilityPlanner {
 
     /// Plans on the view ([`ObservabilityPlanner::plan`]) and returns the chosen
     /// formation's action; the observation is not used.
-    fn act(&mut self, _obs: &[f32], view: &AgentView<'_>) -> Result<[f64; 2]> {
+    fn act(&mut self, _obs: &[f32], view: &AgentView<'_>) -> Result<crate::Action> {
         let plan = self.plan(view)?;
         let action = plan.action;
         self.last = Some(plan);

@@ -36,8 +36,9 @@ pub struct Plan {
     pub chosen: usize,
     /// Whether every candidate was singular and the fallback chose (module docs).
     pub fallback: bool,
-    /// The action in `[−1, 1]²` for the chosen formation.
-    pub action: [f64; 2],
+    /// The action in `[−1, 1]^d` for the chosen formation (with `action.turn = "agent"`,
+    /// the third component is `control.direction`'s sign: the planner keeps the paper's).
+    pub action: env_core::env::Action,
 }
 
 /// A plan's curve, as written to files: one entry per candidate, `null` (`None`) where a

@@ -109,7 +109,35 @@ impl TruthConfig {
     }
 }
 
-/// Bounds of the physical formation an action maps to.
+/// Who picks the turning direction, the sign of `ω₀` (the mapping:
+/// [`action`](super::action)).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum TurnChoice {
+    /// The action is `(ρ, R)`; every formation turns `control.direction` (default: the
+    /// paper's actions are formations `χ = (ρ, R)` of one turning direction).
+    #[default]
+    Fixed,
+    /// The action is `(ρ, R, turn)`: the sign of `turn` is the sign of `ω₀` (`≥ 0`:
+    /// counter-clockwise, `< 0`: clockwise), chosen at every decision; `control.direction`
+    /// is then only the direction before the first decision (and the one the planner
+    /// plans with).
+    Agent,
+}
+
+impl TurnChoice {
+    /// `"fixed"` or `"agent"`, as in the config.
+    pub fn name(self) -> &'static str {
+        match self {
+            TurnChoice::Fixed => "fixed",
+            TurnChoice::Agent => "agent",
+        }
+    }
+}
+
+/// The action's meaning: bounds of the physical formation an action maps to, and whether
+/// the action also picks the turning direction.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ActionBounds {
@@ -118,11 +146,26 @@ pub struct ActionBounds {
     /// `[R_min, R_max]`: circle radius `|ω₀|⁻¹` (length; default `[5, 40]`: tighter circles
     /// need turn rates beyond the vehicles' in the outer flow, wider ones leave the vortex).
     pub radius: [f64; 2],
+    /// Who picks the sign of `ω₀`: `"fixed"` (default: `control.direction`, the action is
+    /// `(ρ, R)`, as before this option existed) or `"agent"` (a third action component whose
+    /// sign is the sign of `ω₀`: the turning direction moves the optimum, Fig. 3 notes).
+    pub turn: TurnChoice,
 }
 
 impl Default for ActionBounds {
     fn default() -> Self {
-        Self { rho: [0.0, 80.0], radius: [5.0, 40.0] }
+        Self { rho: [0.0, 80.0], radius: [5.0, 40.0], turn: TurnChoice::Fixed }
+    }
+}
+
+impl ActionBounds {
+    /// Number of action components: 2 with [`TurnChoice::Fixed`], 3 with
+    /// [`TurnChoice::Agent`].
+    pub fn dim(&self) -> usize {
+        match self.turn {
+            TurnChoice::Fixed => 2,
+            TurnChoice::Agent => 3,
+        }
     }
 }
 
@@ -226,7 +269,7 @@ impl EnvConfig {
             filter: FilterConfig { sigma: [0.3, 0.3], ..FilterConfig::default() },
             truth: TruthConfig::hard(),
             start: StartConfig::Cluster { centre: [0.0, 100.0], spread: 10.0 },
-            action: ActionBounds { rho: [0.0, 80.0], radius: [5.0, 10.0] },
+            action: ActionBounds { rho: [0.0, 80.0], radius: [5.0, 10.0], ..ActionBounds::default() },
             ..Self::paper()
         }
     }
@@ -251,9 +294,20 @@ impl EnvConfig {
         (self.t_final / self.t_opt).round() as usize
     }
 
-    /// Length of the observation vector, `13 + 4N` ([`ObsLayout`]).
+    /// Length of the observation vector, `11 + 4N + d` with `d` the action dimension
+    /// (`13 + 4N` by default; [`ObsLayout`]).
     pub fn obs_dim(&self) -> usize {
-        ObsLayout::new(self.n_vehicles).dim()
+        self.layout().dim()
+    }
+
+    /// The observation layout of this config.
+    pub fn layout(&self) -> ObsLayout {
+        ObsLayout::with_action_dim(self.n_vehicles, self.action.dim())
+    }
+
+    /// Number of action components ([`ActionBounds::dim`]).
+    pub fn action_dim(&self) -> usize {
+        self.action.dim()
     }
 
     /// Whether a step computes `info.xi_true`: asked for, or needed by the reward.

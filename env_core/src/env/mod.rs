@@ -4,7 +4,7 @@
 //! | file | what it holds | paper |
 //! |---|---|---|
 //! | [`config`] | [`EnvConfig`], the scenarios, [`ResetOptions`], validation | Section IV |
-//! | [`action`] | the action mapping `a ↔ (ρ, R)` | (26), `ω₀ = 1/R` |
+//! | [`action`] | the action mapping `a ↔ (ρ, R)` (and the sign of `ω₀` with `action.turn = "agent"`) | (26), `ω₀ = ±1/R` |
 //! | [`segment`] | the decision segment loop: dynamics, noisy measurements, filter, MAP | (1), (24)-(25) |
 //! | [`observation`] | the observation layout [`ObsLayout`] | |
 //! | [`info`] | [`StepInfo`] and the rewards | (19), (21) |
@@ -20,17 +20,20 @@
 //! 5. the grid filter update (25) and the new MAP `Ω̂`.
 //!
 //! # Action
-//! `Box(−1, 1, (2,), float32)`, mapped affinely to `ρ ∈ [rho_min, rho_max]` (default
-//! `[0, 80]`) and `R ∈ [radius_min, radius_max]` (default `[5, 40]`):
-//! `x = lo + (a + 1)/2 · (hi − lo)` ([`action`]). Each component is rounded to `f32` first
+//! `Box(−1, 1, (d,), float32)`, `d = 2` by default: `(ρ, R)`, mapped affinely to
+//! `ρ ∈ [rho_min, rho_max]` (default `[0, 80]`) and `R ∈ [radius_min, radius_max]` (default
+//! `[5, 40]`): `x = lo + (a + 1)/2 · (hi − lo)` ([`action`]); every formation turns
+//! `control.direction` (default counter-clockwise, `ω₀ = +1/R`). With
+//! `action.turn = "agent"` ([`TurnChoice::Agent`]) `d = 3`: the third component's sign is
+//! the sign of `ω₀` (`≥ 0`, the tie included: counter-clockwise; `< 0`: clockwise). Each component is rounded to `f32` first
 //! (the action space's dtype), so `float32` and `float64` actions of the same value fly the
 //! same formation. Components outside `[−1, 1]` are clipped and counted in
 //! [`StepInfo::action_clipped`]; a NaN or infinite component is an [`Error::Action`] and
 //! leaves the state unchanged.
 //!
 //! # Observation
-//! `13 + 4N` values (`f32` at the boundary), every one inside [`Env::observation_bounds`]
-//! ([`ObsLayout`]):
+//! `13 + 4N` values (`11 + 4N + d` for an action of `d` components; `f32` at the boundary),
+//! every one inside [`Env::observation_bounds`] ([`ObsLayout`]):
 //!
 //! | index | value | range |
 //! |---|---|---|
@@ -39,8 +42,8 @@
 //! | `6..9` | posterior standard deviation / `(hi − lo)` | `[0, 0.5]` |
 //! | `9` | posterior entropy / `ln(grid size)` | `[0, 1]` |
 //! | `10 + 4k .. 14 + 4k` | vehicle `k`: `x/L`, `y/L` (clipped to `±pos_clip`), `cos γ`, `sin γ` | `[−pos_clip, pos_clip]`, `[−1, 1]` |
-//! | `10 + 4N, 11 + 4N` | previous action (0 after reset) | `[−1, 1]` |
-//! | `12 + 4N` | fraction of the mission elapsed `t / T_final` | `[0, 1]` |
+//! | `10 + 4N .. 10 + 4N + d` | previous action (0 after reset), `d` entries | `[−1, 1]` |
+//! | `10 + 4N + d` | fraction of the mission elapsed `t / T_final` | `[0, 1]` |
 //!
 //! `L` is [`EnvConfig::position_scale`] (default 100), `pos_clip` is
 //! [`EnvConfig::position_clip`] (default 5), `γ` is the inertial course (11).
@@ -85,9 +88,9 @@ pub mod segment;
 pub mod snapshot;
 pub mod view;
 
-pub use action::{check_action, formation_to_action, map_action};
+pub use action::{Action, action_turn, check_action, formation_to_action, map_action};
 pub use config::{
-    ActionBounds, ControlConfig, EnvConfig, MAX_DECISIONS, MAX_STEPS_PER_DECISION, ResetOptions, RewardKind,
+    ActionBounds, TurnChoice, ControlConfig, EnvConfig, MAX_DECISIONS, MAX_STEPS_PER_DECISION, ResetOptions, RewardKind,
     TruthConfig,
 };
 pub use info::{StepInfo, unobservability_reward};
@@ -133,7 +136,7 @@ pub struct Env {
     buf: SegmentBuffers,
     /// Inertial course of each vehicle, for the observation.
     courses: Vec<[f64; 2]>,
-    prev_action: [f64; 2],
+    prev_action: Action,
     decision: usize,
     done: bool,
     /// Never reset yet.
@@ -150,7 +153,7 @@ pub struct Env {
     /// env exactly.
     episode_rng: crate::Rng,
     options: ResetOptions,
-    actions: Vec<[f64; 2]>,
+    actions: Vec<Action>,
     /// Positions of every vehicle after every dt step of the episode, `x, y` interleaved per
     /// vehicle, when recording is on (for rendering).
     trajectory: Option<Vec<f32>>,
@@ -182,14 +185,14 @@ impl Env {
         let lo: Vec<f64> = config.filter.grid.axes.iter().map(|a| a.lower).collect();
         let span: Vec<f64> = config.filter.grid.axes.iter().map(|a| axis_span(a.lower, a.upper)).collect();
         Ok(Self {
-            layout: ObsLayout::new(n),
+            layout: config.layout(),
             sim,
             filter,
             lo,
             span,
             buf: SegmentBuffers::new(n, truth),
             courses: vec![[0.0; 2]; n],
-            prev_action: [0.0; 2],
+            prev_action: action::quantise_action(&[0.0; action::MAX_ACTION_DIM][..config.action.dim()]).0,
             decision: 0,
             done: false,
             needs_reset: true,
@@ -229,9 +232,14 @@ impl Env {
     pub fn config(&self) -> &EnvConfig {
         &self.config
     }
-    /// Length of the observation vector, `13 + 4N`.
+    /// Length of the observation vector, `13 + 4N` (`11 + 4N + d` for an action of `d`
+    /// components).
     pub fn obs_dim(&self) -> usize {
         self.config.obs_dim()
+    }
+    /// Number of action components, 2 or 3 ([`ActionBounds::dim`]).
+    pub fn action_dim(&self) -> usize {
+        self.config.action.dim()
     }
     /// The closed loop (truth, estimate, vehicles): the simulator's full state.
     pub fn closed_loop(&self) -> &ClosedLoop<AnyFlow> {
@@ -324,7 +332,10 @@ impl Env {
         let node = self.rng.random_range(0..self.filter.len());
         self.filter.node_into(node, &mut self.buf.map);
         self.sim.set_estimate(&self.buf.map)?;
-        self.prev_action = [0.0; 2];
+        self.prev_action = action::quantise_action(&[0.0; action::MAX_ACTION_DIM][..self.action_dim()]).0;
+        // Every episode starts turning `control.direction` (an agent's turn of the last
+        // episode is forgotten, so a replayed episode matches bit for bit).
+        self.sim.control_mut().set_direction(self.config.control.direction);
         self.decision = 0;
         self.done = false;
         self.needs_reset = false;
@@ -353,16 +364,16 @@ impl Env {
         Ok(())
     }
 
-    /// Checks an action without changing any state: every component finite
-    /// ([`action::check_action`]).
-    pub fn check_action(action: &[f64]) -> Result<()> {
-        check_action(action)
+    /// Checks an action without changing any state: [`Env::action_dim`] components, every
+    /// one finite ([`action::check_action`]).
+    pub fn check_action(&self, action: &[f64]) -> Result<()> {
+        check_action(&self.config.action, action)
     }
 
     /// Checks everything a step with `action` checks before it changes any state, except the
     /// gramian: the action and the episode's state.
     pub fn check_step(&self, action: &[f64]) -> Result<()> {
-        check_action(action)?;
+        self.check_action(action)?;
         if self.needs_reset() {
             return Err(Error::EpisodeFinished { env: None });
         }
@@ -373,6 +384,12 @@ impl Env {
     /// to `f32`, clipped to `[−1, 1]`); also the number of clipped components.
     pub fn action_to_formation(&self, action: &[f64]) -> ((f64, f64), u32) {
         map_action(&self.config.action, action)
+    }
+
+    /// The turning direction an action flies: the action's with `action.turn = "agent"`
+    /// ([`action::action_turn`]), otherwise the controller's (`control.direction`).
+    pub fn action_direction(&self, action: &[f64]) -> crate::formation::TurnDirection {
+        action_turn(&self.config.action, action).unwrap_or(self.config.control.direction)
     }
 
     /// Test hook (feature `fault-injection`): make the first measurement of step `step` of
@@ -389,13 +406,17 @@ impl Env {
         self.check_obs_len(obs)?;
         self.check_step(action)?;
         let ((rho, radius), action_clipped) = self.action_to_formation(action);
+        let direction = self.action_direction(action);
 
         // ξ about the truth over the segment about to be flown: from the states at its
         // start, with the applied χ, the controller on the true flow. Computed first, so that
         // an error leaves the env untouched; only when needed.
-        let xi = if self.config.xi_true_needed() { Some(self.xi_true(rho, radius)?) } else { None };
+        let xi = if self.config.xi_true_needed() { Some(self.xi_true(rho, radius, direction)?) } else { None };
 
         self.sim.control_mut().set_formation(rho, radius);
+        if self.config.action.turn == TurnChoice::Agent {
+            self.sim.control_mut().set_direction(direction);
+        }
         let counters0 = self.sim.counters();
         let entropy_before = self.summary.entropy;
         let trajectory = &mut self.trajectory;
@@ -420,7 +441,7 @@ impl Env {
         self.filter.summary_into(&mut self.summary_scratch, &mut self.summary);
         self.decision += 1;
         let (applied, _) = action::quantise_action(action);
-        self.actions.push([action[0], action[1]]);
+        self.actions.push(Action::from_slice(action)?);
         self.prev_action = applied;
         self.done = self.decision >= self.config.decisions();
         let counters = self.sim.counters();
@@ -447,11 +468,14 @@ impl Env {
 
     /// `ξ` of the gramian (21) about the truth over the segment about to be flown with
     /// `(rho, radius)`. A non-finite gramian is an [`Error::Numerical`] (state unchanged).
-    fn xi_true(&self, rho: f64, radius: f64) -> Result<f64> {
+    fn xi_true(&self, rho: f64, radius: f64, direction: crate::formation::TurnDirection) -> Result<f64> {
         let mut gcfg = self.config.gramian;
         gcfg.horizon = self.config.t_opt;
         let mut system = ClosedLoopSystem::from_loop(&self.sim, &self.info.truth, gcfg.control)?;
         system.set_formation(rho, radius)?;
+        if self.config.action.turn == TurnChoice::Agent {
+            system.set_direction(direction);
+        }
         system.set_estimate(&self.info.truth)?;
         let g = empirical_gramian(&system, &gcfg)?;
         if g.metrics.xi.is_nan() {
@@ -481,7 +505,7 @@ impl Env {
             return Err(Error::config(
                 "obs",
                 format!("buffer of {}", obs.len()),
-                format!("{} (13 + 4 N)", self.obs_dim()),
+                format!("{} (11 + 4 N + action dim)", self.obs_dim()),
             ));
         }
         Ok(())
@@ -504,7 +528,7 @@ impl Env {
             courses: &self.courses,
             position_scale: self.config.position_scale,
             position_clip: self.config.position_clip,
-            prev_action: self.prev_action,
+            prev_action: &self.prev_action,
             time_fraction: self.sim.time() / self.config.t_final,
         };
         self.layout.write(&src, obs);

@@ -1,15 +1,16 @@
-//! The one observation layout: `13 + 4N` values, `f32` at the boundary (module table of
-//! [`crate::env`]). [`ObsLayout`] names every index range; [`ObsLayout::bounds`] and
+//! The one observation layout: `11 + 4N + d` values (`d` the action dimension: `13 + 4N`
+//! by default), `f32` at the boundary (module table of [`crate::env`]). [`ObsLayout`] names every index range; [`ObsLayout::bounds`] and
 //! [`ObsLayout::write`] are the only code that knows the order.
 
 use crate::filter::PosteriorSummary;
 use crate::vehicle::VehicleState;
 use std::ops::Range;
 
-/// Index ranges of the observation vector for `N` vehicles.
+/// Index ranges of the observation vector for `N` vehicles and actions of `d` components.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ObsLayout {
     n_vehicles: usize,
+    action_dim: usize,
 }
 
 impl ObsLayout {
@@ -24,14 +25,20 @@ impl ObsLayout {
     /// First index of the vehicles' block (4 values per vehicle).
     pub const VEHICLES: usize = 10;
 
-    /// The layout for `n_vehicles` vehicles.
+    /// The layout for `n_vehicles` vehicles and the default action `(ρ, R)` (`d = 2`).
     pub const fn new(n_vehicles: usize) -> Self {
-        Self { n_vehicles }
+        Self::with_action_dim(n_vehicles, super::action::ACTION_DIM)
     }
 
-    /// Length of the vector, `13 + 4N`.
+    /// The layout for `n_vehicles` vehicles and actions of `action_dim` components (2, or 3
+    /// when the agent picks the turning direction: the previous action has `d` entries).
+    pub const fn with_action_dim(n_vehicles: usize, action_dim: usize) -> Self {
+        Self { n_vehicles, action_dim }
+    }
+
+    /// Length of the vector, `11 + 4N + d` (`13 + 4N` for `d = 2`).
     pub const fn dim(&self) -> usize {
-        13 + 4 * self.n_vehicles
+        11 + 4 * self.n_vehicles + self.action_dim
     }
 
     /// Vehicle `k`: `x/L`, `y/L` (clipped to `±pos_clip`), `cos γ`, `sin γ`.
@@ -39,14 +46,15 @@ impl ObsLayout {
         Self::VEHICLES + 4 * k..Self::VEHICLES + 4 * k + 4
     }
 
-    /// The previous action (0 after reset), in `[−1, 1]`.
+    /// The previous action (0 after reset; applied: rounded to `f32`, clipped), in
+    /// `[−1, 1]`: `d` entries.
     pub const fn prev_action(&self) -> Range<usize> {
-        10 + 4 * self.n_vehicles..12 + 4 * self.n_vehicles
+        10 + 4 * self.n_vehicles..10 + 4 * self.n_vehicles + self.action_dim
     }
 
     /// The fraction of the mission elapsed, `t / T_final`, in `[0, 1]`.
     pub const fn time(&self) -> usize {
-        12 + 4 * self.n_vehicles
+        10 + 4 * self.n_vehicles + self.action_dim
     }
 
     /// Lower and upper bound of every entry (`position_clip` bounds the scaled positions).
@@ -85,9 +93,9 @@ impl ObsLayout {
             obs[base + 2] = course[0].clamp(-1.0, 1.0) as f32;
             obs[base + 3] = course[1].clamp(-1.0, 1.0) as f32;
         }
-        let a = self.prev_action();
-        obs[a.start] = src.prev_action[0] as f32;
-        obs[a.start + 1] = src.prev_action[1] as f32;
+        for (o, &a) in obs[self.prev_action()].iter_mut().zip(src.prev_action) {
+            *o = a as f32;
+        }
         obs[self.time()] = unit(src.time_fraction);
     }
 }
@@ -113,8 +121,8 @@ pub struct ObsSource<'a> {
     pub position_scale: f64,
     /// See `position_scale`.
     pub position_clip: f64,
-    /// The previous action, clipped.
-    pub prev_action: [f64; 2],
+    /// The previous action, clipped (its [`ObsLayout::prev_action`] entries).
+    pub prev_action: &'a [f64],
     /// `t / T_final`.
     pub time_fraction: f64,
 }

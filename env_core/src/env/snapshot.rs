@@ -26,8 +26,8 @@ pub struct EnvSnapshot {
     /// The options of the episode's reset.
     #[serde(default)]
     pub options: ResetOptions,
-    /// Actions stepped since the reset.
-    pub actions: Vec<[f64; 2]>,
+    /// Actions stepped since the reset (each of the config's action dimension).
+    pub actions: Vec<Vec<f64>>,
     /// Whether trajectories are recorded ([`Env::set_record_trajectory`]).
     #[serde(default)]
     pub record_trajectory: bool,
@@ -44,7 +44,7 @@ impl Env {
             rng_word_pos: [(pos >> 64) as u64, pos as u64],
             reset: !self.needs_reset,
             options: self.options.clone(),
-            actions: self.actions.clone(),
+            actions: self.actions.iter().map(|a| a.to_vec()).collect(),
             record_trajectory: self.trajectory.is_some(),
         }
     }

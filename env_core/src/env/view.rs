@@ -1,6 +1,6 @@
 //! [`AgentView`]: what an agent could know at a decision point — never the truth.
 
-use super::action::formation_to_action;
+use super::action::{Action, formation_to_action};
 use super::config::{ActionBounds, ControlConfig};
 use crate::closed_loop::DynamicsConfig;
 use crate::filter::GridFilter;
@@ -35,16 +35,18 @@ pub struct AgentView<'a> {
     pub dynamics: DynamicsConfig,
     /// Controller settings.
     pub control: &'a ControlConfig,
-    /// Physical bounds of the action.
+    /// Physical bounds of the action and who picks the turning direction.
     pub action: ActionBounds,
     /// Gramian settings of the environment.
     pub gramian: GramianConfig,
 }
 
 impl AgentView<'_> {
-    /// The action in `[−1, 1]²` that maps to the physical formation `(ρ, R)` (clipped to
-    /// the bounds): the inverse of [`Env::action_to_formation`](super::Env::action_to_formation).
-    pub fn action_for(&self, rho: f64, radius: f64) -> [f64; 2] {
-        formation_to_action(&self.action, rho, radius)
+    /// The action that maps to the physical formation `(ρ, R)` (clipped to the bounds)
+    /// turning `control.direction`: the inverse of
+    /// [`Env::action_to_formation`](super::Env::action_to_formation); with
+    /// `action.turn = "agent"` its third component is `control.direction`'s sign.
+    pub fn action_for(&self, rho: f64, radius: f64) -> Action {
+        formation_to_action(&self.action, rho, radius, self.control.direction)
     }
 }

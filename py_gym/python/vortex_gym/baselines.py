@@ -68,7 +68,10 @@ class BaselinePolicy:
         """The action(s) for the env's current state: ``(actions, None)``.
 
         ``observation`` is ``(obs_dim,)`` for a single env or ``(num_envs, obs_dim)`` for a
-        vector env; the actions have the matching shape ``(2,)`` / ``(num_envs, 2)``.
+        vector env (or a dict observation, of which ``"vector"`` is read); the actions have
+        the matching shape ``(d,)`` / ``(num_envs, d)``, ``d`` the env's action dimension (2,
+        or 3 with ``action={"turn": "agent"}``: the policies then turn
+        ``control["direction"]``, the planner's paper sign).
         The actions are float32, the dtype of the action space, so they lie in it
         (``env.action_space.contains(action)``). The Rust core rounds every action to float32
         before it maps it to a formation, so these fly exactly what the Rust policy flies in
@@ -76,6 +79,8 @@ class BaselinePolicy:
         SB3 compatibility (the planner is deterministic; the random policy draws from its
         seeded stream either way).
         """
+        if isinstance(observation, dict):
+            observation = observation["vector"]
         try:
             obs = np.ascontiguousarray(np.asarray(observation, dtype=np.float32))
         except (TypeError, ValueError) as err:

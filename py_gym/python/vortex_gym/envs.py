@@ -117,17 +117,33 @@ def make_core_env(scenario: str = "paper", config: str | None = None, **kwargs: 
     return _core.Env(scenario, None if config is None else str(config), config_overrides(kwargs))
 
 
-def as_action(action: Any) -> np.ndarray:
-    """``action`` as a float64 array of shape (2,), or :class:`ActionError` naming the problem."""
+#: What the action components are, by action dimension (``action.turn``: fixed, agent).
+ACTION_COMPONENTS = {2: "(rho, radius)", 3: "(rho, radius, turn)"}
+
+
+def as_action(action: Any, dim: int = 2) -> np.ndarray:
+    """``action`` as a float64 array of shape ``(dim,)`` (2, or 3 with ``action={"turn":
+    "agent"}``), or :class:`ActionError` naming the problem."""
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as err:
-        raise ActionError(f"invalid `action`: {err}: allowed a float array of shape (2,)") from None
-    if a.shape != (2,):
-        a = a.reshape(-1) if a.size == 2 else a
-    if a.shape != (2,):
-        raise ActionError(f"invalid `action`: shape {np.shape(action)}: allowed shape (2,) = (rho, radius) in [-1, 1]")
+        raise ActionError(f"invalid `action`: {err}: allowed a float array of shape ({dim},)") from None
+    if a.shape != (dim,):
+        a = a.reshape(-1) if a.size == dim else a
+    if a.shape != (dim,):
+        raise ActionError(
+            f"invalid `action`: shape {np.shape(action)}: allowed shape ({dim},) = {ACTION_COMPONENTS[dim]} in [-1, 1]"
+        )
     return np.ascontiguousarray(a)
+
+
+def marginal_spaces(core: Any) -> dict[str, spaces.Box]:
+    """The ``marginal_<param>`` entries of the dict observation of ``core`` (an ``Env``):
+    one ``Box(0, 1, (n_i,), float32)`` per parameter axis, ``n_i`` its grid nodes."""
+    return {
+        f"marginal_{name}": spaces.Box(0.0, 1.0, (len(core.grid_nodes(i)),), dtype=np.float32)
+        for i, name in enumerate(core.param_names())
+    }
 
 
 class VortexSamplingEnv(gym.Env):
@@ -144,14 +160,30 @@ class VortexSamplingEnv(gym.Env):
 
     ## Action Space
     ``Box(-1, 1, (2,), float32)``, mapped affinely to ``ρ ∈ [0, 80]`` and ``R ∈ [5, 40]``
-    (configurable through ``action={"rho": [lo, hi], "radius": [lo, hi]}``). The core rounds
-    every action to float32 first, so float32 and float64 actions of the same value fly the
-    same formation; the baselines' actions are float32 and lie in the space. Values outside
-    ``[-1, 1]`` are clipped (counted in ``info["action_clipped"]``); NaN or infinite values
-    raise :class:`vortex_gym.ActionError`. The physical ``(ρ, R)`` applied are in ``info``.
+    (configurable through ``action={"rho": [lo, hi], "radius": [lo, hi]}``); every formation
+    turns ``control["direction"]`` (default ``+1``: counter-clockwise, ``ω₀ = +1/R``).
+    With ``action={"turn": "agent"}`` the agent also picks the turning direction, the sign
+    of ``ω₀`` (it moves the optimum, the README's Fig. 3 notes):
+
+    ================  ==========================  =====================================
+    ``action.turn``   space                       components
+    ================  ==========================  =====================================
+    ``"fixed"``       ``Box(-1, 1, (2,))``        ``ρ``, ``R`` (default)
+    ``"agent"``       ``Box(-1, 1, (3,))``        ``ρ``, ``R``, turn: ``≥ 0`` (the tie 0
+                                                  included) counter-clockwise,
+                                                  ``< 0`` clockwise
+    ================  ==========================  =====================================
+
+    The core rounds every action to float32 first, so float32 and float64 actions of the
+    same value fly the same formation; the baselines' actions are float32 and lie in the
+    space (with ``"agent"`` they turn ``control["direction"]``: the planner keeps the
+    paper's sign). Values outside ``[-1, 1]`` are clipped (counted in
+    ``info["action_clipped"]``); NaN or infinite values raise
+    :class:`vortex_gym.ActionError`. The physical ``(ρ, R)`` applied are in ``info``.
 
     ## Observation Space
-    ``Box(float32)`` of ``13 + 4N`` entries (33 for ``N = 5``):
+    ``Box(float32)`` of ``11 + 4N + d`` entries, ``d`` the action dimension (33 for
+    ``N = 5`` and the default ``d = 2``):
 
     ============  ===========================================================  ==========
     index         value                                                        range
@@ -162,13 +194,14 @@ class VortexSamplingEnv(gym.Env):
     9             posterior entropy / ln(grid size)                            [0, 1]
     10+4k, 11+4k  vehicle k position x/100, y/100 (clipped)                    [-5, 5]
     12+4k, 13+4k  vehicle k inertial course cos γ, sin γ                       [-1, 1]
-    10+4N, 11+4N  previous action (0 after reset)                              [-1, 1]
-    12+4N         fraction of the mission elapsed, t / T_final                 [0, 1]
+    10+4N ..      previous action (0 after reset), d entries                   [-1, 1]
+    10+4N+d       fraction of the mission elapsed, t / T_final                 [0, 1]
     ============  ===========================================================  ==========
 
     With ``observation="dict"`` the observation is a ``Dict`` with ``"vector"`` (the above) and
     ``"marginal_r_max"``, ``"marginal_v_max"``, ``"marginal_mu"``: the three 1-D marginal
-    posteriors over the grid nodes.
+    posteriors over the grid nodes (also offered by the vector envs, ``observation="dict"``,
+    for SB3's ``MultiInputPolicy``).
 
     ## Rewards
     Chosen by ``reward=``, each named after the info field it comes from:
@@ -192,7 +225,7 @@ class VortexSamplingEnv(gym.Env):
     map               (3,) f64   MAP estimate ``Ω̂`` after the step (after reset: the random
                                  initial estimate)
     rho, radius       float      physical formation applied (NaN after reset: none yet)
-    action_clipped    int        action components clipped to ``[-1, 1]`` (0-2)
+    action_clipped    int        action components clipped to ``[-1, 1]`` (0-d)
     estimate_error    float      ``‖(Ω̂ − Ω) / span‖₂``, ``span`` the grid box
     entropy           float      posterior entropy after the step (nats)
     information_gain  float      drop of the posterior entropy over the step (nats; 0 after
@@ -239,7 +272,8 @@ class VortexSamplingEnv(gym.Env):
       ``filter={"sigma": [sx, sy], "grid": {"axes": [...]}}``,
       ``truth={"kind": "fixed", "flow": {"model": "rankine", "r_max": ..., "v_max": ...,
       "mu": ...}}``, ``start={"kind": "cluster", "centre": [x, y], "spread": s}``,
-      ``control={"gain": ..., "direction": ±1, "informed": [...]}``, ``action``, ``gramian``,
+      ``control={"gain": ..., "direction": ±1, "informed": [...]}``,
+      ``action={"rho": [lo, hi], "radius": [lo, hi], "turn": "fixed" | "agent"}``, ``gramian``,
       ``xi_log10_cap``, ``compute_xi_true``, ``position_scale``, ``position_clip``.
 
     Invalid values raise :class:`vortex_gym.ConfigError` (a ``ValueError``) naming the field
@@ -275,18 +309,11 @@ class VortexSamplingEnv(gym.Env):
         low, high = self.core.observation_bounds()
         vector = spaces.Box(low, high, dtype=np.float32)
         if observation == "dict":
-            self.observation_space = spaces.Dict(
-                {
-                    "vector": vector,
-                    **{
-                        f"marginal_{name}": spaces.Box(0.0, 1.0, (len(self.core.grid_nodes(i)),), dtype=np.float32)
-                        for i, name in enumerate(self.core.param_names())
-                    },
-                }
-            )
+            self.observation_space = spaces.Dict({"vector": vector, **marginal_spaces(self.core)})
         else:
             self.observation_space = vector
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.action_dim = self.core.action_dim
+        self.action_space = spaces.Box(-1.0, 1.0, (self.action_dim,), dtype=np.float32)
         if render_mode == "rgb_array":
             self.core.set_record_trajectory(True)
         self._last_plan: tuple[np.ndarray, np.ndarray] | dict[str, Any] | None = None
@@ -301,7 +328,7 @@ class VortexSamplingEnv(gym.Env):
         return self._observe(obs), info
 
     def step(self, action: Any):
-        obs, reward, terminated, truncated, info = self.core.step(as_action(action))
+        obs, reward, terminated, truncated, info = self.core.step(as_action(action, self.action_dim))
         return self._observe(obs), float(reward), bool(terminated), bool(truncated), info
 
     def render(self):

@@ -133,11 +133,12 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         self.env_id = s["env_id"]
         self.num_envs = s["num_envs"]
         self.obs_dim = s["obs_dim"]
+        self.action_dim = int(s["action_dim"])
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
         self.render_mode = None
         low, high = np.frombuffer(s["obs_low"], "<f4"), np.frombuffer(s["obs_high"], "<f4")
         self.single_observation_space = gym.spaces.Box(low, high, dtype=np.float32)
-        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (self.action_dim,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._all_true = np.ones(self.num_envs, dtype=np.bool_)
@@ -200,9 +201,11 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         try:
             a = np.ascontiguousarray(np.asarray(actions, dtype="<f8"))
         except (TypeError, ValueError) as err:
-            raise ActionError(f"invalid `actions`: {err}: allowed a float array of shape ({self.num_envs}, 2)") from None
-        if a.shape != (self.num_envs, 2):
-            raise ActionError(f"invalid `actions`: shape {a.shape}: allowed shape ({self.num_envs}, 2)")
+            raise ActionError(
+                f"invalid `actions`: {err}: allowed a float array of shape ({self.num_envs}, {self.action_dim})"
+            ) from None
+        if a.shape != (self.num_envs, self.action_dim):
+            raise ActionError(f"invalid `actions`: shape {a.shape}: allowed shape ({self.num_envs}, {self.action_dim})")
         r = self._call("step", {"v": PROTOCOL_VERSION, "env_id": self.env_id, "actions": a.tobytes()})
         n, d = self.num_envs, self.obs_dim
         obs = np.frombuffer(r["obs"], "<f4").reshape(n, d).copy()
@@ -232,9 +235,9 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
 
     def plan(self, policy: str = "planner", timeout: float | None = None) -> np.ndarray:
         """The actions of a baseline policy (``planner``, ``hysteresis:1``, ``fixed:30,10``,
-        ``random:SEED``, ...) for every env, computed on the server: ``(num_envs, 2)``."""
+        ``random:SEED``, ...) for every env, computed on the server: ``(num_envs, action_dim)``."""
         r = self._call("plan", {"v": PROTOCOL_VERSION, "env_id": self.env_id, "policy": policy}, timeout)
-        return np.frombuffer(r["actions"], "<f8").reshape(self.num_envs, 2).copy()
+        return np.frombuffer(r["actions"], "<f8").reshape(self.num_envs, self.action_dim).copy()
 
     def close_extras(self, **kwargs: Any) -> None:
         if self._session is None:

@@ -22,12 +22,22 @@ class VortexVecEnv(VecEnv):
     ``DummyVecEnv``'s; ``reset_infos`` holds the reset info of each env's current episode.
     ``seed(s)`` seeds env ``i`` with ``s + i`` at the next ``reset()``, like SB3's own vector
     envs. Keyword arguments are those of :class:`vortex_gym.VortexSamplingEnv` (``scenario``,
-    ``config``, any ``EnvConfig`` field) plus ``threads`` (0 = one per core).
+    ``config``, ``observation``: ``"vector"`` or ``"dict"`` — the marginal posteriors too, for
+    SB3's ``MultiInputPolicy`` —, any ``EnvConfig`` field, e.g. ``action={"turn": "agent"}``)
+    plus ``threads`` (0 = one per core).
     """
 
-    def __init__(self, num_envs: int = 4, scenario: str = "paper", threads: int = 0, config: str | None = None, **kwargs: Any):
+    def __init__(
+        self,
+        num_envs: int = 4,
+        scenario: str = "paper",
+        threads: int = 0,
+        config: str | None = None,
+        observation: str = "vector",
+        **kwargs: Any,
+    ):
         check_kwargs(kwargs, f"{type(self).__name__}.__init__")
-        self._buf = BatchBuffers(num_envs, scenario, config, threads, "same_step", kwargs)
+        self._buf = BatchBuffers(num_envs, scenario, config, threads, "same_step", kwargs, observation)
         self.core = self._buf.core
         # Attributes the VecEnv API reads per env (get_attr / set_attr); needed by the base
         # constructor already (it reads "render_mode").
@@ -49,7 +59,7 @@ class VortexVecEnv(VecEnv):
         self.core.reset(self._buf.obs, seeds)
         self._reset_seeds()
         self.reset_infos = [self.core.info(i) for i in range(self.num_envs)]
-        return self._buf.obs.copy()
+        return self._buf.observation()
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = self._buf.actions(actions)
@@ -65,14 +75,14 @@ class VortexVecEnv(VecEnv):
         for i in range(self.num_envs):
             if ended[i]:
                 info = self.core.final_info(i)
-                info["terminal_observation"] = self.core.final_obs(i)
+                info["terminal_observation"] = self._buf.final_observation(i)
                 self.reset_infos[i] = self.core.info(i)
             else:
                 info = self.core.info(i)
             info["TimeLimit.truncated"] = bool(b.truncated[i] and not b.terminated[i])
             infos.append(info)
         dones = b.terminated | b.truncated
-        return b.obs.copy(), b.rewards.astype(np.float32), dones, infos
+        return b.observation(), b.rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
         pass

@@ -12,7 +12,10 @@ from gymnasium.vector.utils import batch_space
 
 from . import _core
 from ._core import ActionError
-from .envs import check_kwargs, check_seed, make_core_env, options_json
+from .envs import check_kwargs, check_seed, make_core_env, marginal_spaces, options_json
+
+#: The observation options of the vector envs (those of :class:`vortex_gym.VortexSamplingEnv`).
+OBSERVATIONS = ("vector", "dict")
 
 __all__ = ["VortexVectorEnv", "BatchBuffers"]
 
@@ -98,9 +101,25 @@ def reset_arguments(venv: gym.vector.VectorEnv, seed: Any, options: dict[str, An
 class BatchBuffers:
     """A Rust batch of ``num_envs`` copies of one validated config, its spaces and the
     preallocated arrays Rust writes into: the common core of the Gymnasium vector env and
-    the SB3 adapter."""
+    the SB3 adapter.
 
-    def __init__(self, num_envs: Any, scenario: str, config: str | None, threads: Any, autoreset: str, kwargs: dict[str, Any]):
+    ``observation="dict"`` gives the single env's dict observation, batched: ``"vector"``
+    ``(num_envs, obs_dim)`` and ``"marginal_<param>"`` ``(num_envs, n_i)``, the 1-D
+    marginal posteriors (float32, written by Rust into one preallocated array of which the
+    entries are column slices)."""
+
+    def __init__(
+        self,
+        num_envs: Any,
+        scenario: str,
+        config: str | None,
+        threads: Any,
+        autoreset: str,
+        kwargs: dict[str, Any],
+        observation: str = "vector",
+    ):
+        if observation not in OBSERVATIONS:
+            raise _core.ConfigError(f"invalid `observation` = {observation!r}: allowed 'vector' or 'dict'")
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or not 1 <= num_envs <= 100_000:
             raise _core.ConfigError(f"invalid `num_envs` = {num_envs!r}: allowed an integer in [1, 100000]")
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
@@ -110,10 +129,20 @@ class BatchBuffers:
         self.core = _core.Batch([self.config_json] * int(num_envs), int(threads), autoreset)
         self.num_envs = int(num_envs)
         low, high = template.observation_bounds()
-        self.single_observation_space = gym.spaces.Box(low, high, dtype=np.float32)
-        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.observation_mode = observation
+        vector = gym.spaces.Box(low, high, dtype=np.float32)
+        self.marginal_spaces = marginal_spaces(template) if observation == "dict" else {}
+        self.single_observation_space: gym.spaces.Space[Any] = (
+            gym.spaces.Dict({"vector": vector, **self.marginal_spaces}) if observation == "dict" else vector
+        )
+        self.action_dim = self.core.action_dim
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (self.action_dim,), dtype=np.float32)
         d = self.core.obs_dim
         self.obs = np.zeros((self.num_envs, d), dtype=np.float32)
+        widths = [s.shape[0] for s in self.marginal_spaces.values()]
+        self.marginals = np.zeros((self.num_envs, sum(widths)), dtype=np.float32)
+        edges = np.cumsum([0, *widths])
+        self._slices = {key: slice(int(a), int(b)) for key, a, b in zip(self.marginal_spaces, edges[:-1], edges[1:])}
         self.rewards = np.zeros(self.num_envs, dtype=np.float64)
         self.terminated = np.zeros(self.num_envs, dtype=np.bool_)
         self.truncated = np.zeros(self.num_envs, dtype=np.bool_)
@@ -121,14 +150,36 @@ class BatchBuffers:
         self.all_true.flags.writeable = False
 
     def actions(self, actions: Any) -> np.ndarray:
-        """``actions`` as a C-contiguous float64 ``(num_envs, 2)`` array, or ActionError."""
+        """``actions`` as a C-contiguous float64 ``(num_envs, action_dim)`` array, or ActionError."""
+        shape = (self.num_envs, self.action_dim)
         try:
             a = np.ascontiguousarray(np.asarray(actions, dtype=np.float64))
         except (TypeError, ValueError) as err:
-            raise ActionError(f"invalid `actions`: {err}: allowed a float array of shape ({self.num_envs}, 2)") from None
-        if a.shape != (self.num_envs, 2):
-            raise ActionError(f"invalid `actions`: shape {a.shape}: allowed shape ({self.num_envs}, 2)")
+            raise ActionError(f"invalid `actions`: {err}: allowed a float array of shape {shape}") from None
+        if a.shape != shape:
+            raise ActionError(f"invalid `actions`: shape {a.shape}: allowed shape {shape}")
         return a
+
+    def observation(self, copy: bool = True) -> Any:
+        """The observations of every env after the last call: the ``obs`` array, or with
+        ``observation="dict"`` the dict of ``"vector"`` and the marginals (read from Rust
+        now). Copies unless ``copy=False`` (then views of the buffers, overwritten by the
+        next call)."""
+        if self.observation_mode == "vector":
+            return self.obs.copy() if copy else self.obs
+        self.core.marginals_into(self.marginals)
+        out = {"vector": self.obs, **{key: self.marginals[:, s] for key, s in self._slices.items()}}
+        return {k: v.copy() for k, v in out.items()} if copy else out
+
+    def final_observation(self, i: int) -> Any:
+        """SameStep: the final observation of env ``i`` if it ended in the last call (None
+        otherwise), in the observation mode's form."""
+        vec = self.core.final_obs(i)
+        if vec is None or self.observation_mode == "vector":
+            return vec
+        margs = self.core.final_marginals(i)
+        assert margs is not None
+        return {"vector": vec, **{key: np.asarray(m, dtype=np.float32) for key, m in zip(self.marginal_spaces, margs)}}
 
     def step(self, actions: Any) -> None:
         self.core.step(self.actions(actions), self.obs, self.rewards, self.terminated, self.truncated)
@@ -151,7 +202,9 @@ class VortexVectorEnv(gym.vector.VectorEnv):
     stepping an ended env raises :class:`~vortex_gym.EpisodeError` before any env moves,
     reset the ended ones with ``reset(options={"reset_mask": terminated | truncated})``);
     ``threads`` (Rust worker threads, 0 = one per core); ``copy``; ``scenario``, ``config``
-    and any ``EnvConfig`` field, as for :class:`vortex_gym.VortexSamplingEnv`.
+    and any ``EnvConfig`` field, as for :class:`vortex_gym.VortexSamplingEnv`;
+    ``observation`` (``"vector"``, default, or ``"dict"``: the single env's dict observation
+    with the 1-D marginal posteriors, batched; for SB3's ``MultiInputPolicy``).
     """
 
     def __init__(
@@ -168,11 +221,9 @@ class VortexVectorEnv(gym.vector.VectorEnv):
         check_kwargs(kwargs, f"{type(self).__name__}.__init__", extra=frozenset({"observation"}))
         if render_mode is not None:
             raise _core.ConfigError("invalid `render_mode` for the vector env: allowed None (render single envs)")
-        if kwargs.get("observation", "vector") != "vector":
-            raise _core.ConfigError("invalid `observation` for the vector env: allowed 'vector' (dict observations: single envs)")
-        kwargs.pop("observation", None)
+        observation = kwargs.pop("observation", "vector")
         mode = _mode_of(autoreset_mode)
-        self._buf = BatchBuffers(num_envs, scenario, config, threads, _MODES[mode], kwargs)
+        self._buf = BatchBuffers(num_envs, scenario, config, threads, _MODES[mode], kwargs, observation)
         self.core = self._buf.core
         self.num_envs = self._buf.num_envs
         self.copy = copy
@@ -192,7 +243,7 @@ class VortexVectorEnv(gym.vector.VectorEnv):
             options_json(options),
         )
         infos = _with_masks(self.core.infos(), self._buf.all_true, mask)
-        return self._out(self._buf.obs), infos
+        return self._buf.observation(self.copy), infos
 
     def step(self, actions: Any):
         self._buf.step(actions)
@@ -202,7 +253,7 @@ class VortexVectorEnv(gym.vector.VectorEnv):
             if ended.any():
                 final_obs = np.empty(self.num_envs, dtype=object)
                 for i in np.flatnonzero(ended):
-                    final_obs[i] = self.core.final_obs(int(i))
+                    final_obs[i] = self._buf.final_observation(int(i))
                 infos["final_obs"] = final_obs
                 infos["_final_obs"] = ended.copy()
                 finals = [self.core.final_info(int(i)) if ended[i] else None for i in range(self.num_envs)]
@@ -220,7 +271,7 @@ class VortexVectorEnv(gym.vector.VectorEnv):
                 infos["final_info"] = final_info
                 infos["_final_info"] = ended.copy()
         b = self._buf
-        return self._out(b.obs), self._out(b.rewards), self._out(b.terminated), self._out(b.truncated), infos
+        return b.observation(self.copy), self._out(b.rewards), self._out(b.terminated), self._out(b.truncated), infos
 
     def _out(self, arr: np.ndarray) -> np.ndarray:
         return arr.copy() if self.copy else arr
