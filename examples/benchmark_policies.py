@@ -122,11 +122,24 @@ class PerEnv:
 
 def run_policy(scenario: str, spec: str, seeds: list[int], env_kwargs: dict[str, Any]) -> dict[str, Any]:
     env_id = IDS[scenario]
+    kind, _, arg = spec.partition(":")
+    agent = None
+    if kind in ("agent", "agent_best"):
+        from vortex_gym.train import AgentPolicy
+
+        # An agent trained with the dict observation or the turn option acts in envs with
+        # the same spaces (its run.json says which); a recurrent agent's LSTM state is
+        # carried below (state, episode_start).
+        agent = AgentPolicy.load(arg, best=kind == "agent_best")
+        opts = agent.env_kwargs
+        env_kwargs = {**env_kwargs, **opts}
+        if "action" in opts:
+            env_kwargs["action"] = {**dict(env_kwargs.get("action") or {}), **opts["action"]}
     venv = gym.make_vec(
         env_id, len(seeds), vectorization_mode="vector_entry_point", autoreset_mode=AutoresetMode.DISABLED,
         compute_xi_true=True, **env_kwargs,
     )  # fmt: skip
-    policy = make_policy(spec, venv, scenario)
+    policy = agent if agent is not None else make_policy(spec, venv, scenario)
     obs, info = venv.reset(seed=seeds)
     errors, xis, times = [info["estimate_error"].copy()], [], [info["time"].copy()]
     state, start = None, np.ones(len(seeds), dtype=bool)

@@ -165,3 +165,44 @@ fn hysteresis_zero_is_the_planner_and_a_huge_margin_leaves_only_singular_formati
     assert_eq!(parse_policy("hysteresis:0.5").unwrap().name(), "hysteresis:0.5");
     assert!(parse_policy("hysteresis:-1").is_err());
 }
+
+/// With `action.turn = "agent"` every policy's action has three components: the planner,
+/// the fixed and the hysteresis policies turn `control.direction` (the paper's sign) and
+/// choose the same `(ρ, R)` as with the default action; the random policy draws either sign.
+#[test]
+fn policies_act_in_both_action_modes() {
+    use env_core::env::TurnChoice;
+    use env_core::formation::TurnDirection;
+    let make = |turn: TurnChoice, direction: TurnDirection| {
+        let mut cfg = EnvConfig { t_final: 100.0, ..EnvConfig::paper() };
+        cfg.action.turn = turn;
+        cfg.control.direction = direction;
+        let mut env = Env::new(cfg).unwrap();
+        let mut obs = vec![0.0; env.obs_dim()];
+        env.reset(Some(4), &mut obs).unwrap();
+        (env, obs)
+    };
+    for direction in [TurnDirection::CounterClockwise, TurnDirection::Clockwise] {
+        let (fixed_env, fixed_obs) = make(TurnChoice::Fixed, direction);
+        let (mut env, mut obs) = make(TurnChoice::Agent, direction);
+        for spec in ["planner", "hysteresis:1", "fixed:30,10"] {
+            let a2 = parse_policy(spec).unwrap().act(&fixed_obs, &fixed_env.agent_view()).unwrap();
+            let a3 = parse_policy(spec).unwrap().act(&obs, &env.agent_view()).unwrap();
+            assert_eq!(a2.len(), 2, "{spec}");
+            assert_eq!(a3.as_slice(), &[a2[0], a2[1], direction.sign()], "{spec}");
+            assert_eq!(env.action_direction(&a3), direction);
+        }
+        let (_, done, _) = env.step(&parse_policy("planner").unwrap().act(&obs, &env.agent_view()).unwrap(), &mut obs).unwrap();
+        assert!(!done);
+        assert_eq!(env.closed_loop().control().omega0.signum(), direction.sign());
+    }
+    let (env, obs) = make(TurnChoice::Agent, TurnDirection::CounterClockwise);
+    let mut random = RandomPolicy::new(0);
+    let draws: Vec<f64> = (0..64).map(|_| random.act(&obs, &env.agent_view()).unwrap()[2]).collect();
+    assert!(draws.iter().any(|&t| t < 0.0) && draws.iter().any(|&t| t >= 0.0));
+    // The (ρ, R) draws of the default action are unchanged by the option: the same first draw.
+    let (fixed_env, fixed_obs) = make(TurnChoice::Fixed, TurnDirection::CounterClockwise);
+    let a = RandomPolicy::new(7).act(&fixed_obs, &fixed_env.agent_view()).unwrap();
+    let b = RandomPolicy::new(7).act(&obs, &env.agent_view()).unwrap();
+    assert_eq!(a.as_slice(), &b[..2]);
+}

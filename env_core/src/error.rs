@@ -43,7 +43,7 @@ pub enum Error {
     Action {
         /// Index of the environment in its batch (`None` for a lone environment).
         env: Option<usize>,
-        /// Index of the bad component (0: ρ, 1: R).
+        /// Index of the bad component (0: ρ, 1: R, 2: the turn with `action.turn = "agent"`).
         component: usize,
         /// The value given.
         value: f64,

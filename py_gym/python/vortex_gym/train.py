@@ -22,6 +22,15 @@ decisions, so a rollout of ``n_steps = 64`` per env holds 8 whole episodes per e
 scored); the MLP is small (64 × 64): the observation is 33 numbers. SAC/TD3 start learning
 after 1000 decisions (125 episodes of exploration).
 
+Observation and action options: ``--observation dict`` adds the 1-D marginal posteriors to the
+observation (the posterior is the belief state; SB3's ``MultiInputPolicy``, or
+``MultiInputLstmPolicy`` for ``recurrent_ppo``); ``--turn agent`` lets the agent also pick the
+turning direction (the sign of ``ω₀``: a third action component, ``action.turn = "agent"``).
+``--algo recurrent_ppo`` (sb3-contrib's RecurrentPPO, an LSTM policy) carries its LSTM state
+through every evaluation (``AgentPolicy.predict`` passes ``state`` and ``episode_start``).
+Both options are saved in ``run.json`` and :meth:`AgentPolicy.load` rebuilds matching envs
+(:attr:`AgentPolicy.env_kwargs`).
+
 Held-out evaluation: every ``--eval-freq`` decisions the current policy flies
 ``--eval-episodes`` episodes seeded ``EVAL_SEED_BASE + k`` (disjoint from training seeds,
 which start at ``--seed``; each env of the training batch continues its own stream), and the
@@ -43,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ALGOS", "EVAL_SEED_BASE", "AgentPolicy", "main", "make_env", "parse_args", "train"]
+__all__ = ["ALGOS", "EVAL_SEED_BASE", "AgentPolicy", "env_options", "main", "make_env", "parse_args", "policy_name", "train"]
 
 #: The algorithms offered: name → (module, class).
 ALGOS = {
@@ -56,6 +65,26 @@ ALGOS = {
 
 #: First seed of the held-out evaluation episodes (training seeds are small integers).
 EVAL_SEED_BASE = 1_000_000
+
+
+def policy_name(algo: str, observation: str) -> str:
+    """The SB3 policy class name for ``algo`` and the observation option: ``MlpPolicy`` /
+    ``MultiInputPolicy`` (dict observations), ``MlpLstmPolicy`` / ``MultiInputLstmPolicy``
+    for ``recurrent_ppo``."""
+    if algo == "recurrent_ppo":
+        return "MultiInputLstmPolicy" if observation == "dict" else "MlpLstmPolicy"
+    return "MultiInputPolicy" if observation == "dict" else "MlpPolicy"
+
+
+def env_options(observation: str = "vector", turn: str = "fixed", env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The env keyword arguments of a run: ``env_kwargs`` with the observation option and
+    ``action.turn`` merged in (``action`` is merged key by key, so other bounds stay)."""
+    out = dict(env_kwargs or {})
+    if observation != "vector":
+        out["observation"] = observation
+    if turn != "fixed":
+        out["action"] = {**dict(out.get("action") or {}), "turn": turn}
+    return out
 
 
 def _algo_class(name: str) -> Any:
@@ -75,12 +104,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--scenario", default="hard", help="paper, random or hard (default hard)")
     p.add_argument("--reward", default="estimate_error", help="estimate_error, unobservability or information_gain")
     p.add_argument("--env-kwargs", default="{}", help="JSON object of further EnvConfig fields")
+    p.add_argument("--observation", "--obs", choices=["vector", "dict"], default="vector",
+                   help="vector (default) or dict: the vector and the 1-D marginal posteriors (MultiInputPolicy)")  # fmt: skip
+    p.add_argument("--turn", choices=["fixed", "agent"], default="fixed",
+                   help="who picks the turning direction (sign of omega_0): fixed (control.direction, default) or agent")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="seed of the model and of the training envs (env i: seed + i)")
     p.add_argument("--gamma", type=float, default=0.95)
     p.add_argument("--learning-rate", type=float, default=3e-4)
     p.add_argument("--n-steps", type=int, default=64, help="PPO/A2C rollout length per env (default 64 = 8 episodes)")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--net", default="64,64", help="hidden layer sizes of policy and value nets")
+    p.add_argument("--lstm-hidden", type=int, default=64,
+                   help="recurrent_ppo: LSTM hidden size (default 64, the MLP's width; sb3-contrib's 256 is 16x the weights)")  # fmt: skip
     p.add_argument(
         "--vecnormalize",
         choices=["none", "obs", "reward", "both"],
@@ -111,6 +146,15 @@ def make_env(scenario: str, num_envs: int, reward: str, threads: int = 0, **kwar
     return VecMonitor(VortexVecEnv(num_envs=num_envs, scenario=scenario, threads=threads, reward=reward, **kwargs))
 
 
+def _normalise(obs: Any, obs_rms: Any, clip: float, eps: float) -> Any:
+    """VecNormalize's observation normalisation of ``obs`` (an array, or a dict whose keys
+    in ``obs_rms`` are normalised)."""
+    if isinstance(obs, dict):
+        return {k: _normalise(v, obs_rms[k], clip, eps) if k in obs_rms else v for k, v in obs.items()}
+    out = np.clip((obs - obs_rms.mean) / np.sqrt(obs_rms.var + eps), -clip, clip)
+    return out.astype(np.float32)
+
+
 def mission_mean_errors(policy: Any, venv: Any, seeds: list[int]) -> np.ndarray:
     """The mission-mean normalised error of ``policy`` on one episode per seed: the mean of
     ``info["estimate_error"]`` after each decision. ``venv`` has ``len(seeds)`` envs."""
@@ -133,6 +177,13 @@ def mission_mean_errors(policy: Any, venv: Any, seeds: list[int]) -> np.ndarray:
     return sums / counts
 
 
+def _version(module: str) -> str | None:
+    try:
+        return str(__import__(module).__version__)
+    except ImportError:
+        return None
+
+
 def _consecutive(seeds: list[int]) -> bool:
     return all(b == a + 1 for a, b in zip(seeds, seeds[1:]))
 
@@ -141,10 +192,24 @@ class AgentPolicy:
     """A trained SB3 model as a policy with SB3's ``predict`` signature, applying the
     run's saved observation normalisation (if any), so the benchmark runs agents and
     baselines alike. ``AgentPolicy.load(folder)`` reads ``model.zip`` (or ``best_model.zip``
-    with ``best=True``), ``vecnormalize.pkl`` and ``run.json``."""
+    with ``best=True``), ``vecnormalize.pkl`` and ``run.json``. A recurrent model's LSTM
+    state is the ``state`` passed in and returned (reset where ``episode_start`` is set).
 
-    def __init__(self, model: Any, obs_rms: Any = None, clip_obs: float = 10.0, epsilon: float = 1e-8, name: str = "agent"):
+    ``env_kwargs``: the env options the agent's spaces need (``observation``,
+    ``action={"turn": ...}``; empty for the defaults), to merge into the keyword arguments
+    of the envs it is evaluated in (with :func:`env_options`' key-by-key ``action`` merge)."""
+
+    def __init__(
+        self,
+        model: Any,
+        obs_rms: Any = None,
+        clip_obs: float = 10.0,
+        epsilon: float = 1e-8,
+        name: str = "agent",
+        env_kwargs: dict[str, Any] | None = None,
+    ):
         self.model, self.obs_rms, self.clip_obs, self.epsilon, self.name = model, obs_rms, clip_obs, epsilon, name
+        self.env_kwargs = dict(env_kwargs or {})
 
     @classmethod
     def load(cls, folder: str | os.PathLike, best: bool = False, name: str | None = None) -> AgentPolicy:
@@ -160,13 +225,17 @@ class AgentPolicy:
                 vn = pickle.load(f)
             if vn.norm_obs:
                 obs_rms, clip, eps = vn.obs_rms, vn.clip_obs, vn.epsilon
-        return cls(model, obs_rms, clip, eps, name or folder.name)
+        s = run["settings"]
+        kwargs = env_options(s.get("observation", "vector"), s.get("turn", "fixed"))
+        return cls(model, obs_rms, clip, eps, name or folder.name, kwargs)
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True):
-        obs = np.asarray(observation, dtype=np.float32)
+        if isinstance(observation, dict):
+            obs: Any = {k: np.asarray(v, dtype=np.float32) for k, v in observation.items()}
+        else:
+            obs = np.asarray(observation, dtype=np.float32)
         if self.obs_rms is not None:
-            obs = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon), -self.clip_obs, self.clip_obs)
-            obs = obs.astype(np.float32)
+            obs = _normalise(obs, self.obs_rms, self.clip_obs, self.epsilon)
         actions, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
         return np.clip(actions, -1.0, 1.0).astype(np.float32), state
 
@@ -183,7 +252,7 @@ def train(args: argparse.Namespace, argv: list[str] | None = None) -> dict[str, 
     set_random_seed(args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    env_kwargs = json.loads(args.env_kwargs)
+    env_kwargs = env_options(args.observation, args.turn, json.loads(args.env_kwargs))
     venv = make_env(args.scenario, args.num_envs, args.reward, args.threads, **env_kwargs)
     venv.seed(args.seed)
     if args.vecnormalize != "none":
@@ -198,12 +267,13 @@ def train(args: argparse.Namespace, argv: list[str] | None = None) -> dict[str, 
     common: dict[str, Any] = dict(gamma=args.gamma, learning_rate=args.learning_rate, seed=args.seed, device="cpu", verbose=0)
     if args.algo in ("ppo", "recurrent_ppo"):
         common.update(n_steps=args.n_steps, batch_size=args.batch_size, policy_kwargs={"net_arch": net})
+        if args.algo == "recurrent_ppo":
+            common["policy_kwargs"]["lstm_hidden_size"] = args.lstm_hidden
     elif args.algo == "a2c":
         common.update(n_steps=max(1, args.n_steps // 8), policy_kwargs={"net_arch": net})
     else:  # sac, td3
         common.update(batch_size=args.batch_size, learning_starts=1000, policy_kwargs={"net_arch": net})
-    policy = "MlpLstmPolicy" if args.algo == "recurrent_ppo" else "MlpPolicy"
-    model = cls(policy, venv, **common)
+    model = cls(policy_name(args.algo, args.observation), venv, **common)
     formats = ["csv"]
     try:
         import tensorboard  # noqa: F401
@@ -271,6 +341,7 @@ def train(args: argparse.Namespace, argv: list[str] | None = None) -> dict[str, 
         "versions": {
             "vortex_gym": __version__,
             "stable_baselines3": stable_baselines3.__version__,
+            "sb3_contrib": _version("sb3_contrib"),
             "torch": torch.__version__,
             "gymnasium": gymnasium.__version__,
             "python": platform.python_version(),
