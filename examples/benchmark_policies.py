@@ -12,7 +12,9 @@ planner that leaves its formation only for an optimum ``M`` decades of ξ better
 ``run.json`` and ``model.zip``, see ``vortex_gym.train``) whose scenario matches — or all of
 them with ``--agents-everywhere`` (how a policy trained on one scenario does on the others) —
 twice: ``agent:<run>`` (the final model) and ``agent_best:<run>`` (the best model on the
-training-time held-out evaluation seeds 1 000 000 + k, disjoint from these).
+training-time held-out evaluation seeds 1 000 000 + k, disjoint from these). An agent trained with
+``--observation dict`` or ``--turn agent`` flies envs with its spaces (read from its
+``run.json``); a recurrent agent (``recurrent_ppo``) carries its LSTM state through the episode.
 
 Every policy flies one episode per seed, the same seeds for every policy (the same truth,
 start, initial estimate and measurement noise): the comparison is paired. The seeds start at

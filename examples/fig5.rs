@@ -69,7 +69,11 @@ fn run(out: &str) -> Result<(), String> {
         model: AnyFlow::Rankine(RankineVortex),
         dynamics: DynamicsConfig::default(),
         control: &control,
-        action: ActionBounds { rho: [RHO[0], RHO[1]], radius: [RADIUS[0], RADIUS[1]], ..ActionBounds::default() },
+        action: ActionBounds {
+            rho: [RHO[0], RHO[1]],
+            radius: [RADIUS[0], RADIUS[1]],
+            ..ActionBounds::default()
+        },
         gramian,
     };
     let started = std::time::Instant::now();

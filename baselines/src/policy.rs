@@ -1,10 +1,10 @@
 //! The reference policies: a fixed formation, uniformly random formations, the planner with
 //! hysteresis, and [`parse_policy`] for the command-line names of every policy.
 
+use crate::Action;
 use crate::planner::ObservabilityPlanner;
 use crate::{Policy, Result};
 use env_core::Error;
-use crate::Action;
 use env_core::env::{AgentView, TurnChoice, formation_to_action};
 use rand::{RngExt, SeedableRng};
 

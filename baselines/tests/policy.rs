@@ -192,7 +192,9 @@ fn policies_act_in_both_action_modes() {
             assert_eq!(a3.as_slice(), &[a2[0], a2[1], direction.sign()], "{spec}");
             assert_eq!(env.action_direction(&a3), direction);
         }
-        let (_, done, _) = env.step(&parse_policy("planner").unwrap().act(&obs, &env.agent_view()).unwrap(), &mut obs).unwrap();
+        let (_, done, _) = env
+            .step(&parse_policy("planner").unwrap().act(&obs, &env.agent_view()).unwrap(), &mut obs)
+            .unwrap();
         assert!(!done);
         assert_eq!(env.closed_loop().control().omega0.signum(), direction.sign());
     }

@@ -167,7 +167,10 @@ impl Batch {
                 return Err(Error::config(
                     format!("envs[{i}].action.turn"),
                     cfg.action.turn.name(),
-                    format!("{} (the same action dimension in every env of a batch)", configs_turn(action_dim)),
+                    format!(
+                        "{} (the same action dimension in every env of a batch)",
+                        configs_turn(action_dim)
+                    ),
                 ));
             }
             if cfg.obs_dim() != obs_dim {

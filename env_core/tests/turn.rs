@@ -72,7 +72,8 @@ fn default_is_fixed_with_two_components() {
 
 #[test]
 fn bad_turn_and_wrong_action_length_are_named_errors() {
-    let e = with_overrides(&EnvConfig::paper(), &serde_json::json!({"action": {"turn": "both"}})).unwrap_err();
+    let e =
+        with_overrides(&EnvConfig::paper(), &serde_json::json!({"action": {"turn": "both"}})).unwrap_err();
     let msg = e.to_string();
     assert!(msg.contains("action.turn") && msg.contains("agent"), "{msg}");
     let e = from_json_str::<EnvConfig>(r#"{"action": {"turn": 1}}"#).unwrap_err().to_string();

@@ -218,7 +218,8 @@ impl PyBatch {
     /// (the `marginal_*` entries of the dict observation).
     fn marginals_into(&self, mut out: PyReadwriteArray2<'_, f32>) -> PyResult<()> {
         let n = self.inner.len();
-        let width: usize = self.inner.envs().first().map_or(0, |e| e.summary().marginals.iter().map(Vec::len).sum());
+        let width: usize =
+            self.inner.envs().first().map_or(0, |e| e.summary().marginals.iter().map(Vec::len).sum());
         if out.shape() != [n, width] {
             return Err(to_py(env_core::Error::config(
                 "marginals",
@@ -237,7 +238,11 @@ impl PyBatch {
 
     /// SameStep: the 1-D marginal posteriors (one float64 array per axis) at the end of env
     /// `i`'s episode if it ended in the last call, else None.
-    fn final_marginals<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Option<Vec<Bound<'py, PyArray1<f64>>>>> {
+    fn final_marginals<'py>(
+        &self,
+        py: Python<'py>,
+        i: usize,
+    ) -> PyResult<Option<Vec<Bound<'py, PyArray1<f64>>>>> {
         self.check_index(i)?;
         Ok(self.inner.final_marginals(i).map(|ms| ms.iter().map(|m| PyArray1::from_slice(py, m)).collect()))
     }

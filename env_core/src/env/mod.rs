@@ -90,8 +90,8 @@ pub mod view;
 
 pub use action::{Action, action_turn, check_action, formation_to_action, map_action};
 pub use config::{
-    ActionBounds, TurnChoice, ControlConfig, EnvConfig, MAX_DECISIONS, MAX_STEPS_PER_DECISION, ResetOptions, RewardKind,
-    TruthConfig,
+    ActionBounds, ControlConfig, EnvConfig, MAX_DECISIONS, MAX_STEPS_PER_DECISION, ResetOptions, RewardKind,
+    TruthConfig, TurnChoice,
 };
 pub use info::{StepInfo, unobservability_reward};
 pub use observation::{ObsLayout, ObsSource};
@@ -411,7 +411,8 @@ impl Env {
         // ξ about the truth over the segment about to be flown: from the states at its
         // start, with the applied χ, the controller on the true flow. Computed first, so that
         // an error leaves the env untouched; only when needed.
-        let xi = if self.config.xi_true_needed() { Some(self.xi_true(rho, radius, direction)?) } else { None };
+        let xi =
+            if self.config.xi_true_needed() { Some(self.xi_true(rho, radius, direction)?) } else { None };
 
         self.sim.control_mut().set_formation(rho, radius);
         if self.config.action.turn == TurnChoice::Agent {
