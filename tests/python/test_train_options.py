@@ -89,3 +89,13 @@ def test_benchmark_runs_a_recurrent_dict_turn_agent(tmp_path):
     for name in ("agent:rppo", "agent_best:rppo"):
         r = doc["random"][name]
         assert len(r["mean_error"]) == 2 and np.all(np.isfinite(r["mean_error"]))
+
+
+def test_wall_cap_stops_training_and_is_recorded(tmp_path):
+    argv = ["--algo", "ppo", "--scenario", "random", "--total-timesteps", "100000", "--num-envs", "2", "--n-steps", "32",
+            "--batch-size", "32", "--net", "16", "--eval-freq", "0", "--checkpoint-freq", "0", "--max-wall-s", "0.5",
+            "--out", str(tmp_path / "capped"), "--env-kwargs", json.dumps(KW), "--no-progress"]  # fmt: skip
+    record = train(parse_args(argv), argv)
+    b = record["budget"]
+    assert b["stopped_by_wall_cap"] and 0 < b["trained_timesteps"] < 100_000 and b["max_wall_s"] == 0.5
+    assert (tmp_path / "capped" / "model.zip").exists()

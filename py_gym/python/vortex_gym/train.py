@@ -125,6 +125,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--eval-freq", type=int, default=5_000, help="decisions between held-out evaluations (0: none)")
     p.add_argument("--eval-episodes", type=int, default=16)
     p.add_argument("--checkpoint-freq", type=int, default=20_000, help="decisions between checkpoints (0: none)")
+    p.add_argument("--max-wall-s", type=float, default=None,
+                   help="stop training after this many seconds (the decisions trained are in run.json's budget)")  # fmt: skip
     p.add_argument("--out", default=None, help="output folder (default models/<algo>_<scenario>_<seed>)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="SB3's progress bar (default: when stderr is a terminal)")  # fmt: skip
@@ -307,7 +309,13 @@ def train(args: argparse.Namespace, argv: list[str] | None = None) -> dict[str, 
                 self.model.save(out / "best_model.zip")
             return True
 
-    callbacks: list[Any] = [HeldOutEval()]
+    class WallCap(BaseCallback):
+        """Stops training once ``--max-wall-s`` seconds have passed (checked every decision)."""
+
+        def _on_step(self) -> bool:
+            return args.max_wall_s is None or time.perf_counter() - t0 < args.max_wall_s
+
+    callbacks: list[Any] = [HeldOutEval(), WallCap()]
     if args.checkpoint_freq:
         callbacks.append(CheckpointCallback(max(1, args.checkpoint_freq // args.num_envs), str(out / "checkpoints"), "model"))
     progress = sys.stderr.isatty() if args.progress is None else args.progress
@@ -332,7 +340,13 @@ def train(args: argparse.Namespace, argv: list[str] | None = None) -> dict[str, 
     record = {
         "command": "vortex-gym-train " + shlex.join(sys.argv[1:] if argv is None else argv),
         "settings": vars(args),
-        "budget": {"total_timesteps": args.total_timesteps, "num_envs": args.num_envs},
+        "budget": {
+            "total_timesteps": args.total_timesteps,
+            "num_envs": args.num_envs,
+            "trained_timesteps": int(model.num_timesteps),
+            "max_wall_s": args.max_wall_s,
+            "stopped_by_wall_cap": bool(model.num_timesteps < args.total_timesteps),
+        },
         "wall_s": wall,
         "eval_seeds": eval_seeds,
         "eval_curve": curve,
@@ -359,7 +373,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     record = train(args, argv)
     print(
-        f"trained {args.algo} on {args.scenario} for {args.total_timesteps} decisions in {record['wall_s']:.0f} s; "
+        f"trained {args.algo} on {args.scenario} for {record['budget']['trained_timesteps']} decisions "
+        f"(of {args.total_timesteps}) in {record['wall_s']:.0f} s; "
         f"held-out mission-mean error {record['final_eval_mission_mean_error']}; wrote {args.out}"
     )
     return 0
