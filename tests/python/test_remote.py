@@ -106,3 +106,25 @@ def test_a_killed_server_raises_server_error_within_the_timeout():
     finally:
         if s.proc.poll() is None:
             s.stop()
+
+
+def test_remote_turn_option_has_three_action_components(server):
+    """`action.turn = "agent"`: the spec's action_dim is 3, steps equal the in-process env
+    and the server's planner returns 3 components (the paper's sign, +1)."""
+    n = 2
+    env = remote(server, n, action={"turn": "agent"})
+    local = vortex_gym.VortexVectorEnv(n, action={"turn": "agent"}, **CHEAP)
+    try:
+        assert env.spec_reply["action_dim"] == 3 and env.single_action_space.shape == (3,)
+        (o1, _), (o2, _) = env.reset(seed=2), local.reset(seed=2)
+        np.testing.assert_array_equal(o1, o2)
+        plan = env.plan("planner")
+        assert plan.shape == (n, 3) and np.all(plan[:, 2] == 1.0)
+        a = np.array([[0.0, -0.5, -1.0], [0.3, 0.2, 1.0]])
+        for x, y in zip(env.step(a)[:4], local.step(a)[:4]):
+            np.testing.assert_array_equal(x, y)
+        with pytest.raises(vortex_gym.ActionError):
+            env.step(np.zeros((n, 2)))
+    finally:
+        env.close()
+        local.close()
