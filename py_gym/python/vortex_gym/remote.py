@@ -208,11 +208,12 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         #: The specs of the batches, one per part (server).
         self.specs = specs
         self.obs_dim = s["obs_dim"]
+        self.action_dim = int(s["action_dim"])
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
         self.render_mode = None
         low, high = np.frombuffer(s["obs_low"], "<f4"), np.frombuffer(s["obs_high"], "<f4")
         self.single_observation_space = gym.spaces.Box(low, high, dtype=np.float32)
-        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (self.action_dim,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._all_true = np.ones(self.num_envs, dtype=np.bool_)
@@ -378,14 +379,14 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         return obs, [row for r in replies for row in r["infos"]], mask
 
     def _actions(self, actions: Any) -> np.ndarray:
-        """``actions`` as a C-contiguous little-endian float64 ``(num_envs, 2)`` array with
+        """``actions`` as a C-contiguous little-endian float64 ``(num_envs, action_dim)`` array with
         finite components (checked here, so that no server steps when one would refuse)."""
         try:
             a = np.ascontiguousarray(np.asarray(actions, dtype="<f8"))
         except (TypeError, ValueError) as err:
-            raise ActionError(f"invalid `actions`: {err}: allowed a float array of shape ({self.num_envs}, 2)") from None
-        if a.shape != (self.num_envs, 2):
-            raise ActionError(f"invalid `actions`: shape {a.shape}: allowed shape ({self.num_envs}, 2)")
+            raise ActionError(f"invalid `actions`: {err}: allowed a float array of shape ({self.num_envs}, {self.action_dim})") from None
+        if a.shape != (self.num_envs, self.action_dim):
+            raise ActionError(f"invalid `actions`: shape {a.shape}: allowed shape ({self.num_envs}, {self.action_dim})")
         bad = np.argwhere(~np.isfinite(a))
         if len(bad):
             i, j = bad[0]
@@ -453,9 +454,9 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
     def plan(self, policy: str = "planner", timeout: float | None = None) -> np.ndarray:
         """The actions of a baseline policy (``planner``, ``hysteresis:1``, ``fixed:30,10``,
         ``random:SEED``, ...) for every env, computed on the servers (all at once):
-        ``(num_envs, 2)``."""
+        ``(num_envs, action_dim)``."""
         replies = self._call("plan", {"v": PROTOCOL_VERSION, "policy": policy}, timeout)
-        return np.concatenate([np.frombuffer(r["actions"], "<f8") for r in replies]).reshape(self.num_envs, 2)
+        return np.concatenate([np.frombuffer(r["actions"], "<f8") for r in replies]).reshape(self.num_envs, self.action_dim)
 
     def _close_all(self) -> None:
         """Closes every batch made (best effort, all at once) and the sessions."""
