@@ -194,6 +194,23 @@ fn run_jobs(
     out.into_iter().collect()
 }
 
+/// The oracle's choice per seed from the first `k` selection episodes of `sel`
+/// (`[seed][formation][episode]`): the formation with the smallest mean over them.
+fn oracle_choice(sel: &[Vec<Vec<f64>>], k: usize) -> Vec<usize> {
+    sel.iter()
+        .map(|row| {
+            let m: Vec<f64> = row.iter().map(|eps| mean(&eps[..k])).collect();
+            (0..m.len()).min_by(|&a, &b| m[a].total_cmp(&m[b])).expect("a formation")
+        })
+        .collect()
+}
+
+/// Sample variance of `x` (`n − 1` in the denominator).
+fn variance(x: &[f64]) -> f64 {
+    let m = mean(x);
+    x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (x.len() as f64 - 1.0)
+}
+
 fn run(args: Args) -> Result<(), String> {
     let base = EnvConfig::named(&args.scenario).map_err(|e| e.to_string())?;
     let config = match &args.overrides {
@@ -226,6 +243,7 @@ fn run(args: Args) -> Result<(), String> {
     let eps = run_jobs(&config, &jobs, &seeds, &formations, &[], k_total)?;
     let mut fixed = vec![vec![0.0; n]; nf]; // [formation][seed] mission-mean
     let mut fixed_final = vec![vec![0.0; n]; nf];
+    let mut fixed_errors = vec![vec![Vec::new(); n]; nf]; // [formation][seed][decision]
     let mut planner = Vec::new();
     let mut planner_final = Vec::new();
     let mut truths = vec![Vec::new(); n];
@@ -234,6 +252,7 @@ fn run(args: Args) -> Result<(), String> {
             Job::Fixed { f, i } => {
                 fixed[f][i] = ep.mission_mean();
                 fixed_final[f][i] = *ep.errors.last().expect("a decision");
+                fixed_errors[f][i].clone_from(&ep.errors);
                 truths[i].clone_from(&ep.truth);
             }
             Job::Planner { .. } => {
@@ -248,22 +267,20 @@ fn run(args: Args) -> Result<(), String> {
     // Stage 2: the oracle's selection episodes (same truth, other noise seeds).
     let mut choice = Vec::new();
     let mut oracle = Vec::new();
+    // [seed][formation][k]: mission-mean of selection episode k.
+    let mut sel = vec![vec![vec![0.0; k_total as usize]; nf]; n];
     if k_total > 0 {
         let jobs: Vec<Job> = (0..nf)
             .flat_map(|f| (0..n).flat_map(move |i| (0..k_total).map(move |k| Job::Select { f, i, k })))
             .collect();
         let eps = run_jobs(&config, &jobs, &seeds, &formations, &truths, k_total)?;
-        let mut sel = vec![vec![0.0; nf]; n]; // [seed][formation] mean over k
         for (job, ep) in jobs.iter().zip(&eps) {
-            if let Job::Select { f, i, .. } = *job {
-                sel[i][f] += ep.mission_mean() / k_total as f64;
+            if let Job::Select { f, i, k } = *job {
+                sel[i][f][k as usize] = ep.mission_mean();
             }
         }
-        for (i, row) in sel.iter().enumerate() {
-            let best = (0..nf).min_by(|&a, &b| row[a].total_cmp(&row[b])).expect("a formation");
-            choice.push(best);
-            oracle.push(fixed[best][i]);
-        }
+        choice = oracle_choice(&sel, k_total as usize);
+        oracle = choice.iter().enumerate().map(|(i, &f)| fixed[f][i]).collect();
     }
     let elapsed = started.elapsed().as_secs_f64();
 
@@ -307,6 +324,32 @@ fn run(args: Args) -> Result<(), String> {
         );
         let d: Vec<f64> = oracle.iter().zip(&fixed[best]).map(|(a, b)| a - b).collect();
         let _ = writeln!(md, "| oracle − best fixed, paired | {} |", fmt_ci(&d, 4));
+        // The same oracle from fewer selection episodes (the first k of the K): how much
+        // of its gain is lost to the noise of its own choice.
+        let mut k = 1;
+        while k < k_total as usize {
+            let o: Vec<f64> = oracle_choice(&sel, k).iter().enumerate().map(|(i, &f)| fixed[f][i]).collect();
+            let _ = writeln!(
+                md,
+                "| oracle gain from the first {k} of its K selection episodes | {:.1} % |",
+                100.0 * (1.0 - mean(&o) / means[best])
+            );
+            k *= 2;
+        }
+        if k_total >= 2 {
+            // Variance of the best fixed formation's per-seed score: the part left when the
+            // truth is held (the selection episodes of one seed share its truth) against
+            // the whole across seeds (truth, start, initial estimate and noise all drawn).
+            let within = mean(&sel.iter().map(|row| variance(&row[best])).collect::<Vec<_>>());
+            let total = variance(&fixed[best]);
+            let _ = writeln!(
+                md,
+                "| best fixed: variance with the truth held / across seeds | {:.2e} / {:.2e} ({:.0} % not explained by the truth) |",
+                within,
+                total,
+                100.0 * within / total
+            );
+        }
     }
     let _ = writeln!(
         md,
@@ -403,12 +446,14 @@ fn run(args: Args) -> Result<(), String> {
         "formations": formations,
         "fixed_mission_mean": fixed,
         "fixed_final": fixed_final,
+        "fixed_errors": fixed_errors,
         "best_fixed": formations[best],
         "worst_fixed": formations[worst],
         "ratio_worst_best": means[worst] / means[best],
         "oracle_seeds": k_total,
         "oracle_choice": choice.iter().map(|&f| formations[f]).collect::<Vec<_>>(),
         "oracle_mission_mean": oracle,
+        "oracle_selection_mission_mean": sel,
         "planner_mission_mean": planner,
         "planner_final": planner_final,
         "elapsed_s": elapsed,

@@ -1,7 +1,8 @@
 //! The RL environment: determinism, bounds, rewards, the paper scenario, bad input.
 
 use env_core::Error;
-use env_core::env::{Env, EnvConfig, RewardKind};
+use env_core::config::StartConfig;
+use env_core::env::{Env, EnvConfig, RewardKind, TruthConfig};
 
 /// The action that maps to the physical formation (ρ, R) under the default bounds.
 fn action_for(rho: f64, radius: f64) -> [f64; 2] {
@@ -333,11 +334,11 @@ fn tiny_values_print_compactly_in_errors() {
 
 #[test]
 fn named_scenarios_build_and_hard_draws_inside_its_box_outside_the_start() {
-    for name in ["paper", "random", "hard"] {
+    for name in ["paper", "random", "hard", "adaptive"] {
         Env::new(EnvConfig::named(name).unwrap()).unwrap();
     }
     let err = EnvConfig::named("easy").unwrap_err().to_string();
-    assert!(err.contains("`paper`, `random` or `hard`"), "{err}");
+    assert!(err.contains("`paper`, `random`, `hard` or `adaptive`"), "{err}");
     let hard = EnvConfig::named("hard").unwrap();
     assert_eq!(hard, EnvConfig::hard());
     assert_eq!((hard.n_vehicles, hard.filter.sigma, hard.action.radius), (3, [0.3, 0.3], [5.0, 10.0]));
@@ -354,4 +355,49 @@ fn named_scenarios_build_and_hard_draws_inside_its_box_outside_the_start() {
             assert!(s.x.hypot(s.y) > t[0], "seed {seed}: a vehicle starts inside r_max");
         }
     }
+}
+
+#[test]
+fn adaptive_scenario_is_hard_with_a_start_the_core_may_cover_and_paper_noise() {
+    let a = EnvConfig::named("adaptive").unwrap();
+    assert_eq!(a, EnvConfig::adaptive());
+    // Pinned values (README "Scenario study" measures the scenario with exactly these).
+    assert_eq!(a.filter.sigma, [0.1, 0.1]);
+    assert_eq!(a.start, StartConfig::Cluster { centre: [0.0, 45.0], spread: 5.0 });
+    assert_eq!(
+        a.truth,
+        TruthConfig::RandomRankine { r_max: [10.0, 80.0], v_max: [0.3, 0.8], mu: [0.2, 1.0] }
+    );
+    // Everything else is `hard`'s: same N (so the observation length, and a policy of one
+    // acts in the other), action bounds, mission and grid.
+    let hard = EnvConfig::hard();
+    let back = EnvConfig {
+        filter: hard.filter.clone(),
+        truth: hard.truth.clone(),
+        start: hard.start.clone(),
+        ..a.clone()
+    };
+    assert_eq!(back, hard);
+    assert_eq!(a.obs_dim(), hard.obs_dim());
+    // A JSON round trip gives the same config.
+    let json = serde_json::to_string(&a).unwrap();
+    assert_eq!(serde_json::from_str::<EnvConfig>(&json).unwrap(), a);
+    // The start is inside the core of some truths and outside that of others.
+    let mut env = Env::new(a).unwrap();
+    let mut obs = vec![0.0; env.obs_dim()];
+    let (mut inside, mut outside) = (0, 0);
+    for seed in 0..40 {
+        env.reset(Some(seed), &mut obs).unwrap();
+        let t = env.info().truth.clone();
+        assert!(
+            (10.0..=80.0).contains(&t[0]) && (0.3..=0.8).contains(&t[1]) && (0.2..=1.0).contains(&t[2]),
+            "seed {seed}: {t:?}"
+        );
+        for s in env.closed_loop().states() {
+            let d = s.x.hypot(s.y);
+            assert!((40.0..=50.0).contains(&d), "seed {seed}: start at distance {d}");
+            if d < t[0] { inside += 1 } else { outside += 1 }
+        }
+    }
+    assert!(inside > 20 && outside > 20, "inside {inside}, outside {outside}");
 }

@@ -6,7 +6,7 @@ use env_core::config::{from_path, with_overrides};
 use env_core::env::EnvConfig;
 use pyo3::prelude::*;
 
-/// The env config of `scenario` (`"paper"`, `"random"`, `"hard"`) or of the file `path`, with the JSON
+/// The env config of `scenario` (`"paper"`, `"random"`, `"hard"`, `"adaptive"`) or of the file `path`, with the JSON
 /// object `overrides` applied.
 pub fn env_config(scenario: &str, path: Option<&str>, overrides: Option<&str>) -> PyResult<EnvConfig> {
     let base = match path {

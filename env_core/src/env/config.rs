@@ -75,6 +75,17 @@ impl TruthConfig {
         TruthConfig::RandomRankine { r_max: [10.0, 80.0], v_max: [0.1, 0.8], mu: [0.2, 1.0] }
     }
 
+    /// The `adaptive` scenario's box: `r_max ∈ [10, 80]` as [`TruthConfig::hard`] (the
+    /// best centre distance moves with `r_max`, and the start at distance 45 is inside the
+    /// core for about half of the box, outside for the other half), `v_max ∈ [0.3, 0.8]`:
+    /// a vortex that stands out of the noise (`v_max ≥ 3σ` at the core edge with σ = 0.1),
+    /// so the outcome is decided by where the vehicles sample, not by a weak signal (in
+    /// `hard`, with `v_max` down to 0.1 and σ = 0.3, 70 % of the per-seed variance of the
+    /// best fixed formation is left when the truth is held); `μ ∈ [0.2, 1]` as `random`.
+    pub fn adaptive() -> Self {
+        TruthConfig::RandomRankine { r_max: [10.0, 80.0], v_max: [0.3, 0.8], mu: [0.2, 1.0] }
+    }
+
     /// The flow model of the truth (its family).
     pub fn model(&self) -> AnyFlow {
         match self {
@@ -231,13 +242,34 @@ impl EnvConfig {
         }
     }
 
-    /// A named scenario: `"paper"`, `"random"` or `"hard"`.
+    /// The `adaptive` scenario, where the best fixed formation depends on the truth (the
+    /// study `examples/scenario_study.rs` measures it; README "Scenario study"). As
+    /// [`EnvConfig::hard`] (N = 3, `R ∈ [5, 10]`, `ρ ∈ [0, 80]`, `T_opt = 50`,
+    /// `T_final = 400`, so a policy of one acts in the other) except:
+    ///
+    /// | knob | value | reason |
+    /// |---|---|---|
+    /// | `start` | cluster of radius 5 about `(0, 45)` | vehicles launched from a fixed site (a ship, a mooring) that the vortex, of unknown size, may or may not cover: at distance 40–50 the start is inside the core when `r_max > 50` and outside when `r_max < 40`. To see both the core and the outer flow (all of `Ω`, PAPER_NOTES "gramian") the vehicles must cross `r_max`: inward when it is small, outward when it is large, so no single `ρ` is right for every truth. With the paper's start outside every core, the way in crosses `r_max` for any `ρ` below it and a small `ρ` is safe for every truth |
+    /// | truth | [`TruthConfig::adaptive`]: `r_max ∈ [10, 80]`, `v_max ∈ [0.3, 0.8]`, `μ ∈ [0.2, 1]` | the `r_max` range of `hard` (from 4 to 16 circle radii `R = 5`, on both sides of the start); strong enough vortices that the signal, not the noise, decides |
+    /// | `filter.sigma` | `[0.1, 0.1]` (the paper's default) | with `hard`'s σ = 0.3 the well-placed formations converge slowly and the mission-mean error is dominated by the first decisions, common to every formation |
+    /// | `n_vehicles`, `action` | 3, `ρ ∈ [0, 80]`, `R ∈ [5, 10]` (as `hard`) | `R ≤ 10`: a circle spans at most 20 in radius, so it cannot reach both a small and a large core; `ρ ∈ [0, 80]` is the paper's sweep and covers the box (`ρ + R ≥ r_max` for every truth), nothing beyond |
+    pub fn adaptive() -> Self {
+        Self {
+            filter: FilterConfig { sigma: [0.1, 0.1], ..FilterConfig::default() },
+            truth: TruthConfig::adaptive(),
+            start: StartConfig::Cluster { centre: [0.0, 45.0], spread: 5.0 },
+            ..Self::hard()
+        }
+    }
+
+    /// A named scenario: `"paper"`, `"random"`, `"hard"` or `"adaptive"`.
     pub fn named(name: &str) -> Result<Self> {
         match name {
             "paper" => Ok(Self::paper()),
             "random" => Ok(Self::random()),
             "hard" => Ok(Self::hard()),
-            other => Err(Error::config("scenario", other, "`paper`, `random` or `hard`")),
+            "adaptive" => Ok(Self::adaptive()),
+            other => Err(Error::config("scenario", other, "`paper`, `random`, `hard` or `adaptive`")),
         }
     }
 

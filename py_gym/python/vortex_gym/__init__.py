@@ -5,8 +5,10 @@ A fast Rust core (``vortex_gym._core``) simulates the paper of DeVries, Majumdar
 formation control and the empirical observability gramian. This package exposes it as
 
 - :class:`VortexSamplingEnv`, registered as ``vortex_gym/VortexSampling-v0`` (random truth)
-  ``vortex_gym/VortexSamplingPaper-v0`` (the paper's Section IV mission) and
-  ``vortex_gym/VortexSamplingHard-v0`` (the hard benchmark scenario);
+  ``vortex_gym/VortexSamplingPaper-v0`` (the paper's Section IV mission),
+  ``vortex_gym/VortexSamplingHard-v0`` (the hard benchmark scenario) and
+  ``vortex_gym/VortexSamplingAdaptive-v0`` (launched from a site the core may or may not
+  cover: the best fixed formation depends on the truth);
 - :class:`VortexVectorEnv`, the native vector env behind
   ``gymnasium.make_vec(id, n, vectorization_mode="vector_entry_point")``;
 - ``vortex_gym.sb3.VortexVecEnv``, a stable-baselines3 ``VecEnv``;
@@ -52,9 +54,14 @@ __all__ = [
 ]
 
 #: The registered environment ids.
-ENV_IDS = ("vortex_gym/VortexSampling-v0", "vortex_gym/VortexSamplingPaper-v0", "vortex_gym/VortexSamplingHard-v0")
+ENV_IDS = (
+    "vortex_gym/VortexSampling-v0",
+    "vortex_gym/VortexSamplingPaper-v0",
+    "vortex_gym/VortexSamplingHard-v0",
+    "vortex_gym/VortexSamplingAdaptive-v0",
+)
 
-for _id, _scenario in zip(ENV_IDS, ("random", "paper", "hard")):
+for _id, _scenario in zip(ENV_IDS, ("random", "paper", "hard", "adaptive")):
     if _id not in registry:
         register(
             id=_id,

@@ -211,7 +211,10 @@ class VortexSamplingEnv(gym.Env):
     ``Ω = (30, 0.5, 0.8)``; ``random``: truth drawn per episode from
     ``r_max ∈ [15, 50]``, ``v_max ∈ [0.2, 0.8]``, ``μ ∈ [0.2, 1]``; ``hard``: truth drawn
     from ``r_max ∈ [10, 80]``, ``v_max ∈ [0.1, 0.8]``, ``μ ∈ [0.2, 1]``, ``N = 3`` vehicles,
-    ``σ = 0.3``, the cluster about ``(0, 100)``, ``R ∈ [5, 10]``.
+    ``σ = 0.3``, the cluster about ``(0, 100)``, ``R ∈ [5, 10]``; ``adaptive``: as ``hard``
+    but the truth drawn from ``r_max ∈ [10, 80]``, ``v_max ∈ [0.3, 0.8]``, ``μ ∈ [0.2, 1]``,
+    ``σ = 0.1`` and the cluster (radius 5) about ``(0, 45)``: inside the core when
+    ``r_max > 50``, outside when ``r_max < 40``.
 
     ## Reset Options
     ``reset(seed=..., options={...})`` takes ``truth`` (``[r_max, v_max, μ]``: evaluate on a
@@ -229,7 +232,9 @@ class VortexSamplingEnv(gym.Env):
     ## Arguments
     ``gymnasium.make("vortex_gym/VortexSampling-v0", **kwargs)`` (random truth),
     ``"vortex_gym/VortexSamplingPaper-v0"`` (the paper's truth) or
-    ``"vortex_gym/VortexSamplingHard-v0"`` (the hard benchmark scenario). Keyword arguments:
+    ``"vortex_gym/VortexSamplingHard-v0"`` (the hard benchmark scenario) or
+    ``"vortex_gym/VortexSamplingAdaptive-v0"`` (the best fixed formation depends on the
+    truth). Keyword arguments:
 
     - ``render_mode``: ``None`` or ``"rgb_array"`` (the paper's Fig. 7/8 four panels);
     - ``config``: path of a TOML/JSON config file (replaces the scenario);

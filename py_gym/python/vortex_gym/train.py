@@ -72,7 +72,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--total-timesteps", type=int, default=60_000, help="decisions to train on (default 60000)")
     p.add_argument("--num-envs", type=int, default=4, help="envs in the Rust batch (default 4 = 2 x cores)")
     p.add_argument("--threads", type=int, default=0, help="Rust threads (default 0: one per core)")
-    p.add_argument("--scenario", default="hard", help="paper, random or hard (default hard)")
+    p.add_argument("--scenario", default="hard", help="paper, random, hard or adaptive (default hard)")
     p.add_argument("--reward", default="estimate_error", help="estimate_error, unobservability or information_gain")
     p.add_argument("--env-kwargs", default="{}", help="JSON object of further EnvConfig fields")
     p.add_argument("--seed", type=int, default=0, help="seed of the model and of the training envs (env i: seed + i)")
