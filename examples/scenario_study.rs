@@ -1,6 +1,6 @@
 //! The scenario study: does the formation matter in a scenario? Every fixed formation of a
 //! grid, a diagnostic oracle and the paper's planner fly the same seeds of one scenario
-//! (`paper`, `random` or `hard`, optionally with `--overrides`), paired per seed.
+//! (`paper`, `random`, `hard` or `adaptive`, optionally with `--overrides`), paired per seed.
 //!
 //! **Mission-mean error** of an episode: the mean of `info.estimate_error`
 //! (`‖(Ω̂ − Ω)/span‖₂`, `span` the prior grid box) after each of the episode's
@@ -15,15 +15,20 @@
 //!   `Ω_s`, the fixed formation with the smallest mean mission-mean error over the `K`
 //!   (`--oracle-seeds`) *other* episodes seeded `10 000 + s·K + k` (`k < K`) with the same
 //!   truth (`ResetOptions { truth: Some(Ω_s) }`), then scored on seed `s`. Its gain over the
-//!   best fixed formation is `1 − oracle / best fixed` (of the means over seeds).
+//!   best fixed formation is `1 − oracle / best fixed` (of the means over seeds). The same
+//!   oracle chosen from only the first 1, 2, 4, … of its `K` selection episodes is reported
+//!   too (how much the noise of its own choice costs it), and the share of the best fixed
+//!   formation's per-seed variance that is left when the truth is held (the variance over
+//!   one seed's selection episodes, averaged over seeds, over the variance across seeds).
 //! * **Planner**: `parse_policy("planner")` ([`baselines::ObservabilityPlanner::paper`]:
 //!   ρ = 0, 2, …, 80 with R = 10, ξ over the next T_opt), on the same seeds.
 //!
 //! Summaries are means with a 95 % bootstrap percentile interval (10 000 resamples, seeded);
 //! paired differences are per seed.
 //!
-//! Writes `--out` (JSON: the config, the formations, per-seed truths and mission-mean errors
-//! of every formation, the oracle's choices and scores, the planner's) and the markdown
+//! Writes `--out` (JSON: the config, the formations, per-seed truths, mission-mean, final and
+//! per-decision errors of every formation, the oracle's selection scores, choices and
+//! scores, the planner's) and the markdown
 //! tables next to it (`.md`, also printed).
 //!
 //! ```text
@@ -51,7 +56,7 @@ const ORACLE_BASE: u64 = 10_000;
 #[derive(Parser, Debug)]
 #[command(about = "Scenario study: fixed formations, a truth-aware oracle and the planner on the same seeds")]
 struct Args {
-    /// Scenario: `paper`, `random` or `hard` (`EnvConfig::named`).
+    /// Scenario: `paper`, `random`, `hard` or `adaptive` (`EnvConfig::named`).
     #[arg(long, default_value = "hard")]
     scenario: String,
     /// JSON overrides of the scenario's config (merged as `env_core::config::with_overrides`),

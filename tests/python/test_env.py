@@ -183,3 +183,28 @@ def test_step_after_the_end_raises_episode_error():
     assert term
     with pytest.raises(vortex_gym.EpisodeError):
         env.step([0, 0])
+
+
+def test_adaptive_id_builds_the_adaptive_scenario_with_hard_observation_length():
+    # The registered id is the Rust `EnvConfig::adaptive` (pinned in env_core/tests/env.rs):
+    # hard's N = 3 and bounds, the paper's noise, the start about (0, 45).
+    import json
+
+    env = gym.make("vortex_gym/VortexSamplingAdaptive-v0").unwrapped
+    hard = gym.make("vortex_gym/VortexSamplingHard-v0").unwrapped
+    assert env.scenario == "adaptive"
+    cfg, hcfg = json.loads(env.core.config_json()), json.loads(hard.core.config_json())
+    assert cfg["filter"]["sigma"] == [0.1, 0.1]
+    assert cfg["start"] == {"kind": "cluster", "centre": [0.0, 45.0], "spread": 5.0}
+    assert cfg["truth"] == {"kind": "random_rankine", "r_max": [10.0, 80.0], "v_max": [0.3, 0.8], "mu": [0.2, 1.0]}
+    for key in ("filter", "start", "truth"):
+        del cfg[key], hcfg[key]
+    assert cfg == hcfg
+    assert env.observation_space == hard.observation_space
+    assert env.action_space == hard.action_space
+    # A named-scenario round trip: the same config from `scenario="adaptive"`.
+    assert vortex_gym.VortexSamplingEnv(scenario="adaptive").core.config_json() == env.core.config_json()
+    _, info = env.reset(seed=5)
+    r = np.hypot(*env.core.states()[:, :2].T)
+    assert np.all((r >= 40.0) & (r <= 50.0)), r
+    assert 10.0 <= info["truth"][0] <= 80.0
