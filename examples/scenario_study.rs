@@ -1,6 +1,6 @@
 //! The scenario study: does the formation matter in a scenario? Every fixed formation of a
 //! grid, a diagnostic oracle and the paper's planner fly the same seeds of one scenario
-//! (`paper`, `random` or `hard`, optionally with `--overrides`), paired per seed.
+//! (`paper`, `random`, `hard` or `adaptive`, optionally with `--overrides`), paired per seed.
 //!
 //! **Mission-mean error** of an episode: the mean of `info.estimate_error`
 //! (`‖(Ω̂ − Ω)/span‖₂`, `span` the prior grid box) after each of the episode's
@@ -15,15 +15,20 @@
 //!   `Ω_s`, the fixed formation with the smallest mean mission-mean error over the `K`
 //!   (`--oracle-seeds`) *other* episodes seeded `10 000 + s·K + k` (`k < K`) with the same
 //!   truth (`ResetOptions { truth: Some(Ω_s) }`), then scored on seed `s`. Its gain over the
-//!   best fixed formation is `1 − oracle / best fixed` (of the means over seeds).
+//!   best fixed formation is `1 − oracle / best fixed` (of the means over seeds). The same
+//!   oracle chosen from only the first 1, 2, 4, … of its `K` selection episodes is reported
+//!   too (how much the noise of its own choice costs it), and the share of the best fixed
+//!   formation's per-seed variance that is left when the truth is held (the variance over
+//!   one seed's selection episodes, averaged over seeds, over the variance across seeds).
 //! * **Planner**: `parse_policy("planner")` ([`baselines::ObservabilityPlanner::paper`]:
 //!   ρ = 0, 2, …, 80 with R = 10, ξ over the next T_opt), on the same seeds.
 //!
 //! Summaries are means with a 95 % bootstrap percentile interval (10 000 resamples, seeded);
 //! paired differences are per seed.
 //!
-//! Writes `--out` (JSON: the config, the formations, per-seed truths and mission-mean errors
-//! of every formation, the oracle's choices and scores, the planner's) and the markdown
+//! Writes `--out` (JSON: the config, the formations, per-seed truths, mission-mean, final and
+//! per-decision errors of every formation, the oracle's selection scores, choices and
+//! scores, the planner's) and the markdown
 //! tables next to it (`.md`, also printed).
 //!
 //! ```text
@@ -51,7 +56,7 @@ const ORACLE_BASE: u64 = 10_000;
 #[derive(Parser, Debug)]
 #[command(about = "Scenario study: fixed formations, a truth-aware oracle and the planner on the same seeds")]
 struct Args {
-    /// Scenario: `paper`, `random` or `hard` (`EnvConfig::named`).
+    /// Scenario: `paper`, `random`, `hard` or `adaptive` (`EnvConfig::named`).
     #[arg(long, default_value = "hard")]
     scenario: String,
     /// JSON overrides of the scenario's config (merged as `env_core::config::with_overrides`),
@@ -194,6 +199,23 @@ fn run_jobs(
     out.into_iter().collect()
 }
 
+/// The oracle's choice per seed from the first `k` selection episodes of `sel`
+/// (`[seed][formation][episode]`): the formation with the smallest mean over them.
+fn oracle_choice(sel: &[Vec<Vec<f64>>], k: usize) -> Vec<usize> {
+    sel.iter()
+        .map(|row| {
+            let m: Vec<f64> = row.iter().map(|eps| mean(&eps[..k])).collect();
+            (0..m.len()).min_by(|&a, &b| m[a].total_cmp(&m[b])).expect("a formation")
+        })
+        .collect()
+}
+
+/// Sample variance of `x` (`n − 1` in the denominator).
+fn variance(x: &[f64]) -> f64 {
+    let m = mean(x);
+    x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (x.len() as f64 - 1.0)
+}
+
 fn run(args: Args) -> Result<(), String> {
     let base = EnvConfig::named(&args.scenario).map_err(|e| e.to_string())?;
     let config = match &args.overrides {
@@ -226,6 +248,7 @@ fn run(args: Args) -> Result<(), String> {
     let eps = run_jobs(&config, &jobs, &seeds, &formations, &[], k_total)?;
     let mut fixed = vec![vec![0.0; n]; nf]; // [formation][seed] mission-mean
     let mut fixed_final = vec![vec![0.0; n]; nf];
+    let mut fixed_errors = vec![vec![Vec::new(); n]; nf]; // [formation][seed][decision]
     let mut planner = Vec::new();
     let mut planner_final = Vec::new();
     let mut truths = vec![Vec::new(); n];
@@ -234,6 +257,7 @@ fn run(args: Args) -> Result<(), String> {
             Job::Fixed { f, i } => {
                 fixed[f][i] = ep.mission_mean();
                 fixed_final[f][i] = *ep.errors.last().expect("a decision");
+                fixed_errors[f][i].clone_from(&ep.errors);
                 truths[i].clone_from(&ep.truth);
             }
             Job::Planner { .. } => {
@@ -248,22 +272,20 @@ fn run(args: Args) -> Result<(), String> {
     // Stage 2: the oracle's selection episodes (same truth, other noise seeds).
     let mut choice = Vec::new();
     let mut oracle = Vec::new();
+    // [seed][formation][k]: mission-mean of selection episode k.
+    let mut sel = vec![vec![vec![0.0; k_total as usize]; nf]; n];
     if k_total > 0 {
         let jobs: Vec<Job> = (0..nf)
             .flat_map(|f| (0..n).flat_map(move |i| (0..k_total).map(move |k| Job::Select { f, i, k })))
             .collect();
         let eps = run_jobs(&config, &jobs, &seeds, &formations, &truths, k_total)?;
-        let mut sel = vec![vec![0.0; nf]; n]; // [seed][formation] mean over k
         for (job, ep) in jobs.iter().zip(&eps) {
-            if let Job::Select { f, i, .. } = *job {
-                sel[i][f] += ep.mission_mean() / k_total as f64;
+            if let Job::Select { f, i, k } = *job {
+                sel[i][f][k as usize] = ep.mission_mean();
             }
         }
-        for (i, row) in sel.iter().enumerate() {
-            let best = (0..nf).min_by(|&a, &b| row[a].total_cmp(&row[b])).expect("a formation");
-            choice.push(best);
-            oracle.push(fixed[best][i]);
-        }
+        choice = oracle_choice(&sel, k_total as usize);
+        oracle = choice.iter().enumerate().map(|(i, &f)| fixed[f][i]).collect();
     }
     let elapsed = started.elapsed().as_secs_f64();
 
@@ -307,6 +329,32 @@ fn run(args: Args) -> Result<(), String> {
         );
         let d: Vec<f64> = oracle.iter().zip(&fixed[best]).map(|(a, b)| a - b).collect();
         let _ = writeln!(md, "| oracle − best fixed, paired | {} |", fmt_ci(&d, 4));
+        // The same oracle from fewer selection episodes (the first k of the K): how much
+        // of its gain is lost to the noise of its own choice.
+        let mut k = 1;
+        while k < k_total as usize {
+            let o: Vec<f64> = oracle_choice(&sel, k).iter().enumerate().map(|(i, &f)| fixed[f][i]).collect();
+            let _ = writeln!(
+                md,
+                "| oracle gain from the first {k} of its K selection episodes | {:.1} % |",
+                100.0 * (1.0 - mean(&o) / means[best])
+            );
+            k *= 2;
+        }
+        if k_total >= 2 {
+            // Variance of the best fixed formation's per-seed score: the part left when the
+            // truth is held (the selection episodes of one seed share its truth) against
+            // the whole across seeds (truth, start, initial estimate and noise all drawn).
+            let within = mean(&sel.iter().map(|row| variance(&row[best])).collect::<Vec<_>>());
+            let total = variance(&fixed[best]);
+            let _ = writeln!(
+                md,
+                "| best fixed: variance with the truth held / across seeds | {:.2e} / {:.2e} ({:.0} % not explained by the truth) |",
+                within,
+                total,
+                100.0 * within / total
+            );
+        }
     }
     let _ = writeln!(
         md,
@@ -403,12 +451,14 @@ fn run(args: Args) -> Result<(), String> {
         "formations": formations,
         "fixed_mission_mean": fixed,
         "fixed_final": fixed_final,
+        "fixed_errors": fixed_errors,
         "best_fixed": formations[best],
         "worst_fixed": formations[worst],
         "ratio_worst_best": means[worst] / means[best],
         "oracle_seeds": k_total,
         "oracle_choice": choice.iter().map(|&f| formations[f]).collect::<Vec<_>>(),
         "oracle_mission_mean": oracle,
+        "oracle_selection_mission_mean": sel,
         "planner_mission_mean": planner,
         "planner_final": planner_final,
         "elapsed_s": elapsed,
