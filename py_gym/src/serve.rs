@@ -60,6 +60,7 @@ pub fn serve(py: Python<'_>, argv: Vec<String>, stop_after: Option<f64>) -> PyRe
             break Ok(());
         }
     };
-    py.detach(|| running.stop());
+    py.detach(|| catch_unwind(AssertUnwindSafe(|| running.stop())))
+        .map_err(|_| VortexGymError::new_err("internal error while stopping the server (please report)"))?;
     result
 }
