@@ -415,6 +415,7 @@ impl Batch {
         truncated: &mut [bool],
     ) -> Result<()> {
         let n = self.envs.len();
+        let ad = self.action_dim;
         let Self { envs, slots, final_obs, pool, .. } = self;
         if serial {
             // On the calling thread: a hand-off to an idle pool worker costs more than a
