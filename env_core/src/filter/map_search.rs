@@ -70,10 +70,19 @@ impl AmpCore {
         let (at, ab) = (&c.a.total[..], &c.a.block[..]);
         let (bt, bb) = (&c.b.total[..n_rows], &c.b.block[..n_rows]);
         let mut lo = 0;
-        for bound in &dormancy.bounds[..n_rows.div_ceil(SKIP_CHUNK)] {
+        // Bounds are computed when the last search found a quarter of the chunks asleep
+        // (a sharp posterior) and on every 8th search otherwise: on a broad posterior
+        // (few chunks ever sleep) their divisions would be wasted.
+        let calls = dormancy.calls.fetch_add(1, Ordering::Relaxed);
+        let n_chunks = n_rows.div_ceil(SKIP_CHUNK);
+        let bounding =
+            dormancy.enabled && (calls % 8 == 0 || 4 * dormancy.asleep.load(Ordering::Relaxed) >= n_chunks);
+        let mut asleep = 0;
+        for bound in &dormancy.bounds[..n_chunks] {
             let hi = (lo + SKIP_CHUNK).min(n_rows);
             // A dormant chunk: every computed value of its rows is below `best_l`.
             if f64::from_bits(bound.load(Ordering::Relaxed)) < asleep_below {
+                asleep += 1;
                 lo = hi;
                 continue;
             }
@@ -100,7 +109,7 @@ impl AmpCore {
             }
             // Only a chunk below the best can fall asleep: the others hold a row within
             // the margin of it, so their bound is not worth its divisions.
-            if dormancy.enabled && all_skip {
+            if bounding && all_skip {
                 let b = if hi - lo == SKIP_CHUNK {
                     let chunk = |x| chunk_at(x, lo);
                     chunk_bound(chunk(at), chunk(ab), chunk(bt), chunk(bb), c.v_abs_max)
@@ -113,6 +122,7 @@ impl AmpCore {
             }
             lo = hi;
         }
+        dormancy.asleep.store(asleep, Ordering::Relaxed);
         c.map_row.0.store((best / inner / nv) * inner + best % inner, Ordering::Relaxed);
         best
     }
@@ -208,6 +218,10 @@ pub(super) struct Dormancy {
     /// One bound per chunk (`f64` bits, relaxed atomics: the filter stays `Sync`; any
     /// stored value is a valid bound of the current state).
     bounds: Vec<AtomicU64>,
+    /// MAP searches so far, and the chunks found asleep by the last one (when bounds are
+    /// computed, [`AmpCore::map_index`]; they never change which node is returned).
+    calls: AtomicUsize,
+    asleep: AtomicUsize,
     /// `Σ (|α̃ₓ|/σₓ² + |α̃ᵧ|/σᵧ²)` and `Σ max(1/σₓ², 1/σᵧ²)` over every measurement since
     /// the prior, `½C` is the core's.
     sum_c: f64,
@@ -223,6 +237,8 @@ impl Clone for Dormancy {
     fn clone(&self) -> Self {
         Self {
             bounds: self.bounds.iter().map(|b| AtomicU64::new(b.load(Ordering::Relaxed))).collect(),
+            calls: AtomicUsize::new(self.calls.load(Ordering::Relaxed)),
+            asleep: AtomicUsize::new(self.asleep.load(Ordering::Relaxed)),
             ..*self
         }
     }
@@ -234,6 +250,8 @@ impl Dormancy {
         Self {
             enabled,
             bounds: (0..n_rows.div_ceil(SKIP_CHUNK)).map(|_| AtomicU64::new(inf)).collect(),
+            calls: AtomicUsize::new(0),
+            asleep: AtomicUsize::new(0),
             sum_c: 0.0,
             sum_w: 0.0,
             v_abs_max,
@@ -247,6 +265,8 @@ impl Dormancy {
         for b in &mut self.bounds {
             *b.get_mut() = f64::INFINITY.to_bits();
         }
+        *self.calls.get_mut() = 0;
+        *self.asleep.get_mut() = 0;
         self.sum_c = 0.0;
         self.sum_w = 0.0;
         self.half_c = 0.0;
