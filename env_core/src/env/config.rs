@@ -1,4 +1,4 @@
-//! [`EnvConfig`]: the settings of one environment, its two named scenarios and their
+//! [`EnvConfig`]: the settings of one environment, its named scenarios and their
 //! validation (every error names the dotted field and the allowed range).
 
 use super::observation::ObsLayout;
@@ -137,8 +137,9 @@ impl Default for ActionBounds {
     }
 }
 
-/// Configuration of one environment. [`EnvConfig::paper`], [`EnvConfig::random`] and
-/// [`EnvConfig::hard`] are the named scenarios; every field can be changed from them.
+/// Configuration of one environment. [`EnvConfig::paper`], [`EnvConfig::random`],
+/// [`EnvConfig::hard`] and [`EnvConfig::adaptive`] are the named scenarios; every field can
+/// be changed from them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EnvConfig {
