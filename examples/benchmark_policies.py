@@ -62,12 +62,13 @@ import vortex_gym
 from vortex_gym.baselines import FixedPolicy, HysteresisPlanner, ObservabilityPlanner, RandomPolicy
 
 IDS = {"paper": "vortex_gym/VortexSamplingPaper-v0", "random": "vortex_gym/VortexSampling-v0"}
-if "vortex_gym/VortexSamplingHard-v0" in vortex_gym.ENV_IDS:
-    IDS["hard"] = "vortex_gym/VortexSamplingHard-v0"
+for _name, _id in (("hard", "vortex_gym/VortexSamplingHard-v0"), ("adaptive", "vortex_gym/VortexSamplingAdaptive-v0")):
+    if _id in vortex_gym.ENV_IDS:
+        IDS[_name] = _id
 DEFAULT_POLICIES = "planner,hysteresis:1,planner_rho_R,fixed_best,fixed:0,10,fixed:40,10,fixed:80,10,random:0"
 #: The best single fixed formation (ρ, R) of each scenario by mission-mean error, chosen by
 #: the scenario study (examples/scenario_study.rs, seeds 0..50 — disjoint from the seeds here).
-BEST_FIXED = {"paper": (40.0, 40.0), "random": (50.0, 40.0), "hard": (40.0, 10.0)}
+BEST_FIXED = {"paper": (50.0, 40.0), "random": (50.0, 40.0), "hard": (40.0, 10.0), "adaptive": (80.0, 10.0)}
 TOL = 1e-9
 BAR = 0.05
 
