@@ -107,8 +107,9 @@ figures: fig2 venv ## Figs. 2, 3, 5, 7, 8 under out/ (JSON + PNG)
 	$(CARGO) run $(PROFILE) --locked -p baselines --example fig78
 	$(VPY) examples/plot_fig78.py
 
-study: develop ## The planner benchmark: every policy and trained agent on held-out seeds of each scenario: out/benchmark.{json,md,png}
-	$(VPY) examples/benchmark_policies.py --out out/benchmark.json
+study: develop ## The planner benchmark: every policy, trained agent and (adaptive) the oracle on held-out seeds of each scenario: out/benchmark.{json,md,png}
+	$(CARGO) run $(PROFILE) --locked -p baselines --example scenario_study -- --scenario adaptive --seeds 2000000..2000050 --rho-grid 0:80:10 --radius-grid 5,10 --oracle-seeds 4 --no-planner --out out/scenario_study_adaptive_heldout.json
+	$(VPY) examples/benchmark_policies.py --agents-everywhere --oracle adaptive=out/scenario_study_adaptive_heldout.json --out out/benchmark.json
 
 policy-study: ## The 20-seed paper-scenario policy study (Rust): out/policy_study.{json,md}
 	$(CARGO) run $(PROFILE) --locked -p baselines --example policy_study

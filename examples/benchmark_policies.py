@@ -15,6 +15,10 @@ twice: ``agent:<run>`` (the final model) and ``agent_best:<run>`` (the best mode
 training-time held-out evaluation seeds 1 000 000 + k, disjoint from these). An agent trained with
 ``--observation dict`` or ``--turn agent`` flies envs with its spaces (read from its
 ``run.json``); a recurrent agent (``recurrent_ppo``) carries its LSTM state through the episode.
+With ``--oracle SCENARIO=PATH`` (a JSON of ``examples/scenario_study.rs`` run on the same seeds,
+``--seeds 2000000..2000050``), the row ``oracle:K`` flies, per seed, the fixed formation the
+study's truth-aware oracle chose on K *other* noise seeds with that seed's truth: a diagnostic
+that reads the truth, never a policy; its mission-mean errors are checked against the study's.
 
 Every policy flies one episode per seed, the same seeds for every policy (the same truth,
 start, initial estimate and measurement noise): the comparison is paired. The seeds start at
@@ -84,7 +88,24 @@ def split_policies(text: str) -> list[str]:
     return out
 
 
+class PerSeedFixed:
+    """A fixed formation per env (the oracle's choice for each seed), each env's action the
+    one :class:`FixedPolicy` gives for its formation."""
+
+    def __init__(self, venv: Any, formations: list[tuple[float, float]]) -> None:
+        self.policies = [FixedPolicy(venv, rho, radius) for rho, radius in formations]
+
+    def predict(self, obs: np.ndarray, **_: Any) -> tuple[np.ndarray, None]:
+        return np.stack([p.predict(obs)[0][i] for i, p in enumerate(self.policies)]), None
+
+
+#: Per scenario, the scenario study's JSON behind the ``oracle`` row (``--oracle``).
+ORACLES: dict[str, dict[str, Any]] = {}
+
+
 def make_policy(spec: str, venv: Any, scenario: str) -> Any:
+    if spec == "oracle":
+        return PerSeedFixed(venv, [tuple(c) for c in ORACLES[scenario]["oracle_choice"]])
     if spec == "fixed_best":
         return FixedPolicy(venv, *BEST_FIXED[scenario])
     if spec == "planner":
@@ -295,9 +316,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--models", default="models")
     p.add_argument("--agents-everywhere", action="store_true", help="run every agent on every scenario")
     p.add_argument("--env-kwargs", default="{}", help="JSON of EnvConfig overrides for every scenario (e.g. a cheap grid)")
+    p.add_argument("--oracle", action="append", default=[], metavar="SCENARIO=PATH",
+                   help="add the truth-aware oracle row (a diagnostic) from a scenario_study JSON on the same seeds")  # fmt: skip
     p.add_argument("--out", default="out/benchmark.json")
     args = p.parse_args(argv)
     seeds = list(range(args.seed_base, args.seed_base + args.seeds))
+    for item in args.oracle:
+        scenario, _, path = item.partition("=")
+        study = json.loads(Path(path).read_text())
+        if study.get("scenario") != scenario or list(study.get("seeds", [])) != seeds:
+            raise SystemExit(f"--oracle {item}: the study must be of scenario {scenario!r} on seeds {seeds[0]}..{seeds[-1] + 1}")
+        if not study.get("oracle_choice"):
+            raise SystemExit(f"--oracle {item}: the study has no oracle (run it with --oracle-seeds K > 0)")
+        ORACLES[scenario] = study
     env_kwargs = json.loads(args.env_kwargs)
     results: dict[str, dict[str, Any]] = {}
     summaries: dict[str, Any] = {}
@@ -307,6 +338,8 @@ def main(argv: list[str] | None = None) -> int:
         if scenario not in IDS:
             raise SystemExit(f"unknown scenario {scenario!r}: allowed {', '.join(IDS)}")
         specs = split_policies(args.policies) + agents(Path(args.models), scenario, args.agents_everywhere)
+        if scenario in ORACLES:
+            specs.append("oracle")
         res = {}
         for spec in specs:
             t0 = time.perf_counter()
@@ -314,7 +347,15 @@ def main(argv: list[str] | None = None) -> int:
             name = f"{kind}:{Path(arg).name}" if kind in ("agent", "agent_best") else spec
             if spec == "fixed_best":
                 name = "fixed_best:{:g},{:g}".format(*BEST_FIXED[scenario])
+            if spec == "oracle":
+                name = f"oracle:{ORACLES[scenario]['oracle_seeds']} (diagnostic)"
             res[name] = run_policy(scenario, spec, seeds, env_kwargs)
+            if spec == "oracle":
+                # The same episodes as the Rust study's: its oracle errors (up to the order of
+                # the 8-term mean's sum).
+                gap = np.max(np.abs(np.array(res[name]["mean_error"]) - ORACLES[scenario]["oracle_mission_mean"]))
+                if gap > 1e-12:
+                    raise SystemExit(f"[{scenario}] the oracle's errors differ from the study's by up to {gap:.3g}")
             print(f"[{scenario}] {name}: mission-mean error {np.mean(res[name]['mean_error']):.4f} "
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)  # fmt: skip
         results[scenario] = res

@@ -65,3 +65,25 @@ def test_benchmark_script_runs_end_to_end_on_a_tiny_budget(tmp_path):
         s = doc["summary"][scenario]["fixed:30,10"]["mean_error_vs_planner"]
         assert s["wins"] + s["ties"] + s["losses"] == 3 and 0.0 <= s["p_improvement"] <= 1.0
     assert out.with_suffix(".png").stat().st_size > 10_000 and "| planner |" in out.with_suffix(".md").read_text()
+
+
+def test_benchmark_oracle_row_replays_the_scenario_studys_oracle(tmp_path):
+    """`--oracle`: the benchmark flies, per seed, the formation the Rust scenario study's
+    oracle chose, and its mission-mean errors equal the study's (the same episodes through
+    the Python vector env); a study on other seeds is refused."""
+    kwargs = cheap(10.0, 40.0, n=8)
+    study = tmp_path / "study.json"
+    cargo = ["cargo", "run", "--release", "--locked", "--quiet", "-p", "baselines", "--example", "scenario_study", "--"]
+    args = ["--scenario", "adaptive", "--overrides", json.dumps(kwargs), "--seeds", "2000000..2000003",
+            "--rho-grid", "0:80:40", "--radius-grid", "5,10", "--oracle-seeds", "2", "--no-planner", "--out", str(study)]  # fmt: skip
+    subprocess.run(cargo + args, check=True, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    out = tmp_path / "bench.json"
+    cmd = [sys.executable, str(ROOT / "examples" / "benchmark_policies.py"), "--scenarios", "adaptive", "--seeds", "3",
+           "--policies", "fixed:0,5", "--models", str(tmp_path / "none"), "--env-kwargs", json.dumps(kwargs),
+           "--oracle", f"adaptive={study}", "--out", str(out)]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=300)
+    row = json.loads(out.read_text())["adaptive"]["oracle:2 (diagnostic)"]
+    np.testing.assert_allclose(row["mean_error"], json.loads(study.read_text())["oracle_mission_mean"], rtol=0, atol=1e-12)
+    bad = subprocess.run(cmd[:-4] + ["--seeds", "2", "--oracle", f"adaptive={study}", "--out", str(out)],
+                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert bad.returncode != 0 and "must be of scenario 'adaptive' on seeds" in bad.stderr
