@@ -304,7 +304,8 @@ impl Batch {
 
     /// Steps every env with its action (`actions`: `len × 2`, row-major), writing
     /// observations (`len × obs_dim`), rewards and flags (`len` each). Every action is
-    /// checked before any env moves.
+    /// checked before any env moves. A run-time failure returns the error of the lowest
+    /// failing env ([module docs](self)); [`Batch::step_each`] returns every env's.
     pub fn step(
         &mut self,
         actions: &[f64],
@@ -313,6 +314,22 @@ impl Batch {
         terminated: &mut [bool],
         truncated: &mut [bool],
     ) -> Result<()> {
+        self.step_each(actions, obs, rewards, terminated, truncated)?.into_iter().collect()
+    }
+
+    /// [`Batch::step`] with one result per env: the outer error is a refusal before any env
+    /// moved (buffer lengths, a NaN action, an ended episode); the inner result `i` is env
+    /// `i`'s own (an `Err` is a run-time failure of that env only: it needs a reset and its
+    /// rows are unspecified; every `Ok` env completed its step and autoreset). For callers
+    /// that report every failed env and the others' results (the server's `step`).
+    pub fn step_each(
+        &mut self,
+        actions: &[f64],
+        obs: &mut [f32],
+        rewards: &mut [f64],
+        terminated: &mut [bool],
+        truncated: &mut [bool],
+    ) -> Result<Vec<Result<()>>> {
         let n = self.envs.len();
         self.check_len("actions", actions.len(), 2 * n)?;
         self.check_len("obs", obs.len(), n * self.obs_dim)?;
@@ -332,10 +349,10 @@ impl Batch {
         if n == 1 || pool.current_num_threads() == 1 {
             // On the calling thread: a hand-off to an idle pool worker costs more than a
             // small env's step (tens of µs of wake-up) and gains nothing.
-            let mut first_err = None;
+            let mut results = Vec::with_capacity(n);
             for i in 0..n {
                 let row = i * d..(i + 1) * d;
-                let r = step_one(
+                results.push(step_one(
                     mode,
                     i,
                     &mut envs[i],
@@ -344,12 +361,9 @@ impl Batch {
                     &mut obs[row.clone()],
                     &mut final_obs[row],
                     (&mut rewards[i], &mut terminated[i], &mut truncated[i]),
-                );
-                if let Err(e) = r {
-                    first_err.get_or_insert(e);
-                }
+                ));
             }
-            return first_err.map_or(Ok(()), Err);
+            return Ok(results);
         }
         let results: Vec<Result<()>> = pool.install(|| {
             (
@@ -368,8 +382,9 @@ impl Batch {
                 })
                 .collect()
         });
-        // The lowest failing index, whatever the threads' order (collect keeps the order).
-        results.into_iter().collect()
+        // In env order, whatever the threads' order (collect keeps it): `step` returns the
+        // lowest failing index.
+        Ok(results)
     }
 
     fn check_len(&self, field: &str, got: usize, want: usize) -> Result<()> {

@@ -10,6 +10,7 @@
 //! process dies or the link is lost).
 
 use crate::protocol::{self as p, ErrorKind};
+use crate::server::TlsOptions;
 use env_core::batch::AutoReset;
 use env_core::env::StepInfo;
 use serde::Serialize;
@@ -36,6 +37,20 @@ pub enum ClientError {
         cause: String,
         /// What to do about it.
         remedy: String,
+        /// A `step` that failed for some envs only: which failed, and the others' results.
+        partial: Option<Box<PartialStep>>,
+    },
+    /// The session could not be opened: no link to any endpoint (nothing listens there,
+    /// or a TLS handshake was refused).
+    #[error(
+        "cannot connect to {endpoints:?}: {cause} (is the server running there? a `tls/` endpoint \
+         needs the server's CA (`root_ca`) and, if it requires client auth, a certificate that CA signed)"
+    )]
+    Connect {
+        /// The endpoints tried.
+        endpoints: Vec<String>,
+        /// Zenoh's error.
+        cause: String,
     },
     /// No reply within the timeout.
     #[error(
@@ -89,6 +104,9 @@ pub struct ClientOptions {
     pub server_id: Option<String>,
     /// Deadline of each request.
     pub timeout: Duration,
+    /// TLS files for `tls/` endpoints: `root_ca` (the server's CA) and, for a server that
+    /// requires client auth, `cert` and `key` (`client_auth` is implied by `cert`).
+    pub tls: TlsOptions,
 }
 
 impl Default for ClientOptions {
@@ -99,6 +117,7 @@ impl Default for ClientOptions {
             namespace: p::DEFAULT_NAMESPACE.into(),
             server_id: None,
             timeout: Duration::from_secs(10),
+            tls: TlsOptions::default(),
         }
     }
 }
@@ -128,9 +147,14 @@ impl Connection {
     /// Opens a session, finds the server (by id, or the first alive in the namespace),
     /// declares this client's liveliness token and watches the server's.
     pub fn open(opts: &ClientOptions) -> Result<Arc<Self>> {
-        let config =
+        let mut config =
             crate::server::zenoh_config(&opts.mode, &[], &opts.connect, false).map_err(ClientError::Zenoh)?;
-        let session = zenoh::open(config).wait().map_err(zerr)?;
+        let tls =
+            TlsOptions { client_auth: opts.tls.client_auth || opts.tls.cert.is_some(), ..opts.tls.clone() };
+        tls.apply(&mut config, &[]).map_err(|e| ClientError::Zenoh(format!("tls: {e}")))?;
+        let session = zenoh::open(config)
+            .wait()
+            .map_err(|e| ClientError::Connect { endpoints: opts.connect.clone(), cause: e.to_string() })?;
         let ns = &opts.namespace;
         let pattern = p::alive_key(ns, opts.server_id.as_deref().unwrap_or("*"));
         let deadline = Instant::now() + opts.timeout;
@@ -251,7 +275,19 @@ pub fn decode_reply<T: DeserializeOwned>(op: &str, bytes: &[u8]) -> Result<T> {
         return Err(ClientError::Protocol(format!("`{op}` reply: v = {:?}, expected {}", env.v, p::VERSION)));
     }
     if let Some(e) = env.error {
-        return Err(ClientError::Remote { op: op.into(), kind: e.kind, cause: e.cause, remedy: e.remedy });
+        let partial = match (e.failed, e.partial) {
+            (Some(failed), Some(reply)) => {
+                Some(Box::new(PartialStep { failed, output: StepOutput::from_reply(*reply)? }))
+            }
+            _ => None,
+        };
+        return Err(ClientError::Remote {
+            op: op.into(),
+            kind: e.kind,
+            cause: e.cause,
+            remedy: e.remedy,
+            partial,
+        });
     }
     rmp_serde::from_slice(bytes).map_err(|e| ClientError::Protocol(format!("`{op}` reply: {e}")))
 }
@@ -312,6 +348,17 @@ impl StepOutput {
             final_infos: r.final_infos,
         })
     }
+}
+
+/// What a `step` that failed for some envs returned for the others (see
+/// [`ClientError::Remote`]): the failed envs need a reset (the next step does it under the
+/// autoreset modes); the rows of the others in `output` are their results.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PartialStep {
+    /// The envs that failed, ascending.
+    pub failed: Vec<p::EnvFailure>,
+    /// The whole batch's step output; rows of failed envs are zeros.
+    pub output: StepOutput,
 }
 
 /// A batch of envs on a server.

@@ -1,11 +1,15 @@
 //! `env_server serve`: vortex-gym environments over Eclipse Zenoh (protocol v1,
 //! `docs/protocol.md`). Prints one ready line to stdout when it serves; logs go to stderr
-//! (`RUST_LOG` filters them, default `info,zenoh=warn`).
+//! (`RUST_LOG` filters them, default `info,zenoh=warn`). SIGTERM, SIGINT (Ctrl-C) or SIGHUP
+//! stop it cleanly (liveliness token and queryable withdrawn, envs freed, exit 0); a second
+//! signal during that exits at once with status 130.
 
 use clap::{Parser, Subcommand};
-use env_server::server::{Server, ServerOptions};
+use env_server::server::{DEFAULT_MAX_REQUEST_BYTES, Server, ServerOptions, TlsOptions};
 use std::io::Write;
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 #[derive(Parser, Debug)]
@@ -17,7 +21,7 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Serve environments until killed.
+    /// Serve environments until SIGTERM / SIGINT (then stop cleanly, exit 0).
     Serve(ServeArgs),
 }
 
@@ -50,6 +54,26 @@ struct ServeArgs {
     /// Enable Zenoh multicast scouting (off by default).
     #[arg(long)]
     multicast: bool,
+    /// Largest request payload served, in bytes (1 KiB to 1 GiB); a larger request gets a
+    /// `capacity` error reply naming both sizes.
+    #[arg(long, default_value_t = DEFAULT_MAX_REQUEST_BYTES)]
+    max_request_bytes: usize,
+    /// TLS: the CA certificate (PEM) that signed the certificates of the other side
+    /// (Zenoh `transport/link/tls/root_ca_certificate`).
+    #[arg(long, value_name = "PEM")]
+    tls_root_ca: Option<PathBuf>,
+    /// TLS: this server's certificate (PEM), with the host name or IP clients dial as a
+    /// subject alternative name (`listen_certificate`, and `connect_certificate` towards
+    /// a router). Needed for `tls/` endpoints.
+    #[arg(long, value_name = "PEM")]
+    tls_cert: Option<PathBuf>,
+    /// TLS: the private key of --tls-cert (PEM; `listen_private_key`, `connect_private_key`).
+    #[arg(long, value_name = "PEM")]
+    tls_key: Option<PathBuf>,
+    /// TLS: refuse clients without a certificate signed by --tls-root-ca (mutual TLS,
+    /// `enable_mtls`; towards a router it presents --tls-cert).
+    #[arg(long)]
+    tls_client_auth: bool,
 }
 
 fn main() -> ExitCode {
@@ -81,7 +105,27 @@ fn main() -> ExitCode {
         idle_lease: (a.lease_secs > 0.0).then(|| Duration::from_secs_f64(a.lease_secs)),
         workers: a.workers,
         multicast: a.multicast,
+        tls: TlsOptions {
+            root_ca: a.tls_root_ca,
+            cert: a.tls_cert,
+            key: a.tls_key,
+            client_auth: a.tls_client_auth,
+        },
+        max_request_bytes: a.max_request_bytes,
     };
+    // Before the session opens, so no signal finds the process without its handler.
+    let (tx, stop) = std::sync::mpsc::channel::<()>();
+    static SIGNALLED: AtomicBool = AtomicBool::new(false);
+    if let Err(e) = ctrlc::set_handler(move || {
+        if SIGNALLED.swap(true, Ordering::SeqCst) {
+            // A second signal while stopping: give up on the clean stop.
+            std::process::exit(130);
+        }
+        let _ = tx.send(());
+    }) {
+        eprintln!("env_server: cannot install the SIGTERM/SIGINT handler: {e}");
+        return ExitCode::from(1);
+    }
     let server = match Server::start(&opts) {
         Ok(s) => s,
         Err(e) => {
@@ -91,6 +135,9 @@ fn main() -> ExitCode {
     };
     println!("{}", server.ready_line());
     let _ = std::io::stdout().flush();
-    server.wait();
+    let _ = stop.recv();
+    tracing::info!("signal received: stopping");
+    let freed = server.stop();
+    tracing::info!(envs_freed = freed, "exit");
     ExitCode::SUCCESS
 }

@@ -86,6 +86,36 @@ pub struct ErrorBody {
     pub cause: String,
     /// What the client can do about it.
     pub remedy: String,
+    /// A `step` that failed part-way for some envs only: every failed env (ascending; the
+    /// first is the one `cause` names). Absent on every other error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failed: Option<Vec<EnvFailure>>,
+    /// With `failed`: the step reply of the whole batch, whose rows of the envs that did not
+    /// fail are their results (they have stepped); rows of failed envs are zeros.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub partial: Option<Box<StepReply>>,
+}
+
+impl ErrorBody {
+    /// An error without per-env parts.
+    pub fn new(kind: ErrorKind, cause: impl Into<String>, remedy: impl Into<String>) -> Self {
+        Self { kind, cause: cause.into(), remedy: remedy.into(), failed: None, partial: None }
+    }
+}
+
+/// One env of a batch that failed during a `step` (the other envs of the batch stepped).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EnvFailure {
+    /// The env's index in the batch.
+    pub env: usize,
+    /// The class of its error (`numerical`, or `internal`).
+    pub kind: ErrorKind,
+    /// Its error, as `cause` of an error reply.
+    pub cause: String,
+    /// Whether it must be reset before it steps again: under `next_step` / `same_step` the
+    /// next `step` resets it (reported with `was_reset`), under `disabled` the client resets
+    /// it with a masked `reset`. False: nothing changed in it.
+    pub needs_reset: bool,
 }
 
 /// `{"v": 1, "error": {...}}`.

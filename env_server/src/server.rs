@@ -10,6 +10,12 @@
 //! Leases: a batch made with a `client_id` is freed when the client's liveliness token
 //! `vortex/<namespace>/clients/<client_id>` vanishes (the client closed its session, died
 //! or lost its link); any batch untouched for longer than the idle lease is freed too.
+//!
+//! Security and robustness: links may be TLS with client certificates ([`TlsOptions`],
+//! Zenoh's `transport/link/tls/*`); a request larger than
+//! [`ServerOptions::max_request_bytes`] is refused unread; [`Server::stop`] (the binary calls
+//! it on SIGTERM / SIGINT) withdraws the liveliness token first, so clients see the server
+//! gone at once.
 
 use crate::protocol::{self as p, ErrorBody, ErrorKind};
 use baselines::{Policy, parse_policy};
@@ -17,7 +23,8 @@ use env_core::batch::{AutoReset, Batch};
 use env_core::env::{EnvConfig, ResetOptions};
 use std::collections::HashMap;
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -32,6 +39,81 @@ use zenoh::sample::SampleKind;
 pub const MAX_POLICIES_PER_BATCH: usize = 8;
 /// Longest policy spec accepted.
 pub const MAX_POLICY_SPEC: usize = 256;
+/// Default of [`ServerOptions::max_request_bytes`]: 4 MiB, ~1000× a `step` of 64 envs
+/// (~1 KiB) and room for a `make` with a whole TOML config or per-env reset options.
+pub const DEFAULT_MAX_REQUEST_BYTES: usize = 4 << 20;
+/// Allowed range of [`ServerOptions::max_request_bytes`].
+pub const MAX_REQUEST_BYTES_RANGE: (usize, usize) = (1 << 10, 1 << 30);
+
+/// TLS of a Zenoh session (server or client): PEM files mapped onto Zenoh's
+/// `transport/link/tls/*` config keys; they apply to `tls/HOST:PORT` endpoints (TLS 1.3).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct TlsOptions {
+    /// The CA certificate trusted for the other side (`root_ca_certificate`): a client
+    /// verifies the server's certificate with it; a server with `client_auth` verifies
+    /// client certificates with it.
+    pub root_ca: Option<PathBuf>,
+    /// This side's certificate (chain): `listen_certificate` and `connect_certificate`. A
+    /// server's must name the host clients connect to (a DNS or IP subject alternative name:
+    /// Zenoh verifies the name).
+    pub cert: Option<PathBuf>,
+    /// The private key of `cert`: `listen_private_key` and `connect_private_key`.
+    pub key: Option<PathBuf>,
+    /// Zenoh's `enable_mtls`: listening, refuse clients without a certificate signed by
+    /// `root_ca`; connecting, present `cert`. The client sets it whenever it has a `cert`.
+    pub client_auth: bool,
+}
+
+impl TlsOptions {
+    /// Adds these settings to a Zenoh config; `endpoints` are the session's listen and
+    /// connect endpoints (a `tls/` one to listen on needs `cert` and `key`).
+    pub fn apply(&self, c: &mut zenoh::Config, listen: &[String]) -> Result<(), String> {
+        let file = |what: &str, p: &Option<PathBuf>| -> Result<Option<String>, String> {
+            let Some(p) = p else { return Ok(None) };
+            if !Path::new(p).is_file() {
+                return Err(format!("`{what}` = {}: no such file (a PEM file)", p.display()));
+            }
+            let abs = std::fs::canonicalize(p).map_err(|e| format!("`{what}` = {}: {e}", p.display()))?;
+            Ok(Some(abs.to_string_lossy().into_owned()))
+        };
+        let ca = file("tls-root-ca", &self.root_ca)?;
+        let cert = file("tls-cert", &self.cert)?;
+        let key = file("tls-key", &self.key)?;
+        if cert.is_some() != key.is_some() {
+            return Err("`tls-cert` and `tls-key` go together: give both or neither".into());
+        }
+        if self.client_auth && ca.is_none() {
+            return Err(
+                "`tls-client-auth` needs `tls-root-ca` (the CA that signs the client certificates)".into()
+            );
+        }
+        if cert.is_none() && listen.iter().any(|e| e.starts_with("tls/")) {
+            return Err(
+                "a `tls/` listen endpoint needs `tls-cert` and `tls-key` (the server's certificate)".into()
+            );
+        }
+        let mut set = |k: &str, v: String| {
+            c.insert_json5(&format!("transport/link/tls/{k}"), &v).map_err(|e| format!("tls {k}: {e}"))
+        };
+        let json = |s: &str| serde_json::to_string(s).expect("strings serialise");
+        if let Some(ca) = &ca {
+            set("root_ca_certificate", json(ca))?;
+        }
+        if let (Some(cert), Some(key)) = (&cert, &key) {
+            set("listen_certificate", json(cert))?;
+            set("listen_private_key", json(key))?;
+            set("connect_certificate", json(cert))?;
+            set("connect_private_key", json(key))?;
+        }
+        set("enable_mtls", self.client_auth.to_string())?;
+        Ok(())
+    }
+
+    /// Whether any TLS setting is given.
+    pub fn is_set(&self) -> bool {
+        self.root_ca.is_some() || self.cert.is_some() || self.key.is_some() || self.client_auth
+    }
+}
 
 /// How to run a server.
 #[derive(Clone, Debug)]
@@ -54,6 +136,14 @@ pub struct ServerOptions {
     pub workers: usize,
     /// Zenoh multicast scouting (off by default).
     pub multicast: bool,
+    /// TLS files for `tls/` endpoints (default none).
+    pub tls: TlsOptions,
+    /// Largest request payload served, in bytes (default [`DEFAULT_MAX_REQUEST_BYTES`],
+    /// allowed [`MAX_REQUEST_BYTES_RANGE`]): a larger one gets a `capacity` error reply
+    /// naming both sizes, without being decoded. Zenoh itself drops messages over
+    /// `max(4 × this, 64 MiB)` (`transport/link/rx/max_message_size`), so a huge request is
+    /// never buffered whole.
+    pub max_request_bytes: usize,
 }
 
 impl Default for ServerOptions {
@@ -68,6 +158,8 @@ impl Default for ServerOptions {
             idle_lease: Some(Duration::from_secs(600)),
             workers: 0,
             multicast: false,
+            tls: TlsOptions::default(),
+            max_request_bytes: DEFAULT_MAX_REQUEST_BYTES,
         }
     }
 }
@@ -116,7 +208,7 @@ pub(crate) struct Failure(ErrorBody);
 
 impl Failure {
     fn new(kind: ErrorKind, cause: impl Into<String>, remedy: impl Into<String>) -> Self {
-        Failure(ErrorBody { kind, cause: cause.into(), remedy: remedy.into() })
+        Failure(ErrorBody::new(kind, cause, remedy))
     }
     fn protocol(cause: impl Into<String>) -> Self {
         Failure::new(ErrorKind::Protocol, cause, "send a MessagePack map as docs/protocol.md (v1) writes it")
@@ -194,6 +286,7 @@ impl Table {
 struct State {
     id: String,
     max_envs: usize,
+    max_request_bytes: usize,
     cores: usize,
     next_id: AtomicU64,
     table: Mutex<Table>,
@@ -507,8 +600,23 @@ fn step(state: &State, r: &p::StepRequest) -> Result<p::StepReply, Failure> {
             )));
         }
         let Hosted { batch, obs, rewards, terminated, truncated, policies, .. } = h;
-        batch.step(&actions, obs, rewards, terminated, truncated)?;
-        let was_reset: Vec<bool> = (0..n).map(|i| batch.was_reset(i)).collect();
+        // Refusals (NaN, ended episode) come back before any env moved; after that each env
+        // has its own result.
+        let results = batch.step_each(&actions, obs, rewards, terminated, truncated)?;
+        let d = batch.obs_dim();
+        let mut failed = Vec::new();
+        for (i, res) in results.into_iter().enumerate() {
+            if let Err(e) = res {
+                // Its rows are unspecified: zeros, so that nothing stale is mistaken for a result.
+                obs[i * d..(i + 1) * d].fill(0.0);
+                rewards[i] = 0.0;
+                terminated[i] = false;
+                truncated[i] = false;
+                failed.push((i, Failure::from(e)));
+            }
+        }
+        let ok = |i: usize| failed.iter().all(|(j, _)| *j != i);
+        let was_reset: Vec<bool> = (0..n).map(|i| ok(i) && batch.was_reset(i)).collect();
         for i in (0..n).filter(|&i| was_reset[i]) {
             for set in policies.values_mut() {
                 set[i].reset(None);
@@ -520,18 +628,18 @@ fn step(state: &State, r: &p::StepRequest) -> Result<p::StepReply, Failure> {
             let d = batch.obs_dim();
             let mut fo = vec![0.0f32; n * d];
             let mut has = vec![false; n];
-            for (i, row) in fo.chunks_mut(d).enumerate() {
+            for (i, row) in fo.chunks_mut(d).enumerate().filter(|(i, _)| ok(*i)) {
                 if let Some(f) = batch.final_obs(i) {
                     row.copy_from_slice(f);
                     has[i] = true;
                 }
             }
-            let fi = infos.then(|| (0..n).map(|i| batch.final_info(i).cloned()).collect());
+            let fi = infos.then(|| (0..n).map(|i| batch.final_info(i).filter(|_| ok(i)).cloned()).collect());
             (Some(p::f32_bytes(&fo)), Some(p::bool_bytes(&has)), fi)
         } else {
             (None, None, None)
         };
-        Ok(p::StepReply {
+        let reply = p::StepReply {
             v: p::VERSION,
             env_id: r.env_id,
             obs: p::f32_bytes(obs),
@@ -543,7 +651,45 @@ fn step(state: &State, r: &p::StepRequest) -> Result<p::StepReply, Failure> {
             final_obs,
             has_final,
             final_infos,
+        };
+        if failed.is_empty() {
+            return Ok(reply);
+        }
+        Err(partial_failure(r.env_id, batch, failed, reply))
+    })
+}
+
+/// The error reply of a step in which some envs failed part-way (the others stepped): the
+/// lowest failing env's error, every failed env, and the others' results (`partial`).
+fn partial_failure(
+    env_id: u64,
+    batch: &Batch,
+    failed: Vec<(usize, Failure)>,
+    reply: p::StepReply,
+) -> Failure {
+    let envs: Vec<usize> = failed.iter().map(|(i, _)| *i).collect();
+    let list: Vec<p::EnvFailure> = failed
+        .iter()
+        .map(|(i, Failure(e))| p::EnvFailure {
+            env: *i,
+            kind: e.kind,
+            cause: e.cause.clone(),
+            needs_reset: batch.needs_reset(*i),
         })
+        .collect();
+    let first = failed.into_iter().next().expect("at least one failure").1.0;
+    let next = if batch.autoreset() == AutoReset::Disabled {
+        format!("reset envs {envs:?} with a masked `reset` before stepping them")
+    } else {
+        format!("envs {envs:?} reset on the next step (`was_reset`)")
+    };
+    warn!(env_id, failed = ?envs, "step failed part-way for some envs; the others stepped");
+    Failure(ErrorBody {
+        kind: first.kind,
+        cause: format!("{} (envs that failed: {envs:?}; the other envs of the batch stepped)", first.cause),
+        remedy: format!("{next}; the other envs' results are in `partial` ({})", first.remedy),
+        failed: Some(list),
+        partial: Some(Box::new(reply)),
     })
 }
 
@@ -624,14 +770,23 @@ fn panic_message(e: &(dyn std::any::Any + Send)) -> String {
 fn serve_one(state: &State, query: Query) {
     let key = query.key_expr().as_str().to_string();
     let op = key.rsplit('/').next().unwrap_or("");
-    let payload = query.payload().map(|b| b.to_bytes().into_owned()).unwrap_or_default();
-    let reply = match catch_unwind(AssertUnwindSafe(|| handle(state, op, &payload))) {
-        Ok(r) => r,
-        Err(e) => Err(Failure::new(
-            ErrorKind::Internal,
-            format!("`{op}`: the server failed while serving this request: {}", panic_message(&*e)),
-            "the server keeps serving; please report the request and the server log",
+    let size = query.payload().map_or(0, |b| b.len());
+    let payload = if size > state.max_request_bytes {
+        None
+    } else {
+        Some(query.payload().map(|b| b.to_bytes().into_owned()).unwrap_or_default())
+    };
+    let reply = match payload {
+        None => Err(Failure::new(
+            ErrorKind::Capacity,
+            format!(
+                "`{op}`: a request of {size} bytes exceeds this server's --max-request-bytes = {} bytes",
+                state.max_request_bytes
+            ),
+            "send smaller requests (fewer envs per step_batch, one options map instead of one per env), \
+             or start the server with a larger --max-request-bytes",
         )),
+        Some(payload) => serve_payload(state, op, &payload),
     };
     let bytes = match reply {
         Ok(b) => b,
@@ -642,6 +797,18 @@ fn serve_one(state: &State, query: Query) {
     };
     if let Err(e) = query.reply(query.key_expr().clone(), bytes).wait() {
         warn!(op, "reply failed: {e}");
+    }
+}
+
+/// Handles one decoded-size-checked payload; a panic is an `internal` error reply.
+fn serve_payload(state: &State, op: &str, payload: &[u8]) -> Reply {
+    match catch_unwind(AssertUnwindSafe(|| handle(state, op, payload))) {
+        Ok(r) => r,
+        Err(e) => Err(Failure::new(
+            ErrorKind::Internal,
+            format!("`{op}`: the server failed while serving this request: {}", panic_message(&*e)),
+            "the server keeps serving; please report the request and the server log",
+        )),
     }
 }
 
@@ -656,7 +823,7 @@ pub struct Server {
     client_sub: Option<zenoh::pubsub::Subscriber<()>>,
     workers: Vec<JoinHandle<()>>,
     reaper: Option<JoinHandle<()>>,
-    stopping: Arc<AtomicBool>,
+    stop_reaper: Option<std::sync::mpsc::Sender<()>>,
     state: Arc<State>,
 }
 
@@ -687,8 +854,20 @@ impl Server {
         if opts.max_envs == 0 {
             return Err(ServerError::Option("max-envs", "0: allowed at least 1".into()));
         }
-        let config = zenoh_config(&opts.mode, &opts.listen, &opts.connect, opts.multicast)
+        let (lo, hi) = MAX_REQUEST_BYTES_RANGE;
+        if !(lo..=hi).contains(&opts.max_request_bytes) {
+            return Err(ServerError::Option(
+                "max-request-bytes",
+                format!("{}: allowed [{lo}, {hi}] bytes", opts.max_request_bytes),
+            ));
+        }
+        let mut config = zenoh_config(&opts.mode, &opts.listen, &opts.connect, opts.multicast)
             .map_err(|e| ServerError::Option("zenoh config", e))?;
+        opts.tls.apply(&mut config, &opts.listen).map_err(|e| ServerError::Option("tls", e))?;
+        let zenoh_cap = (4 * opts.max_request_bytes).max(64 << 20);
+        config
+            .insert_json5("transport/link/rx/max_message_size", &zenoh_cap.to_string())
+            .map_err(|e| ServerError::Option("zenoh config", format!("max_message_size: {e}")))?;
         let session = zenoh::open(config).wait().map_err(zerr)?;
         let id = opts.id.clone().unwrap_or_else(|| session.zid().to_string());
         let locators = opts.listen.clone();
@@ -696,6 +875,7 @@ impl Server {
         let state = Arc::new(State {
             id: id.clone(),
             max_envs: opts.max_envs,
+            max_request_bytes: opts.max_request_bytes,
             cores,
             next_id: AtomicU64::new(1),
             table: Mutex::new(Table::default()),
@@ -732,14 +912,13 @@ impl Server {
             })
             .wait()
             .map_err(zerr)?;
-        let stopping = Arc::new(AtomicBool::new(false));
+        // The reaper ticks until `stop_reaper` is dropped (at once, not after a tick).
+        let (stop_reaper, ticks) = std::sync::mpsc::channel::<()>();
         let reaper = opts.idle_lease.map(|lease| {
             let st = state.clone();
-            let stop = stopping.clone();
             let tick = (lease / 4).clamp(Duration::from_millis(10), Duration::from_secs(1));
             std::thread::spawn(move || {
-                while !stop.load(Ordering::Relaxed) {
-                    std::thread::sleep(tick);
+                while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = ticks.recv_timeout(tick) {
                     st.free_idle(lease);
                 }
             })
@@ -756,7 +935,7 @@ impl Server {
             client_sub: Some(client_sub),
             workers,
             reaper,
-            stopping,
+            stop_reaper: Some(stop_reaper),
             state,
         })
     }
@@ -793,14 +972,17 @@ impl Server {
         }
     }
 
-    /// Withdraws the liveliness token and the queryable, closes the session, joins the
-    /// workers.
-    pub fn stop(mut self) {
-        self.shutdown();
+    /// Withdraws the liveliness token (clients see the server gone at once) and the
+    /// queryable, lets the workers finish the requests in hand (each gets its reply), frees
+    /// every env, closes the session; returns the number of envs freed.
+    pub fn stop(mut self) -> usize {
+        self.shutdown()
     }
 
-    fn shutdown(&mut self) {
-        self.stopping.store(true, Ordering::Relaxed);
+    fn shutdown(&mut self) -> usize {
+        if self.session.is_none() {
+            return 0;
+        }
         if let Some(t) = self.token.take() {
             let _ = t.undeclare().wait();
         }
@@ -813,17 +995,27 @@ impl Server {
         for w in std::mem::take(&mut self.workers) {
             let _ = w.join();
         }
+        drop(self.stop_reaper.take());
         if let Some(r) = self.reaper.take() {
             let _ = r.join();
         }
+        let freed = {
+            let mut t = lock(&self.state.table);
+            let (batches, envs) = (t.envs.len(), t.used);
+            t.envs.clear();
+            t.used = 0;
+            info!(id = %self.id, batches, envs, "stopped: queryable and liveliness token withdrawn, envs freed");
+            envs
+        };
         if let Some(s) = self.session.take() {
             let _ = s.close().wait();
         }
+        freed
     }
 }
 
 impl Drop for Server {
     fn drop(&mut self) {
-        self.shutdown();
+        let _ = self.shutdown();
     }
 }

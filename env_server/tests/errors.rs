@@ -197,3 +197,49 @@ fn episode_errors_under_disabled_autoreset_and_masked_reset() {
     assert_eq!(infos.unwrap()[0].truth, vec![30.0, 0.5, 0.8]);
     b.step(&[0.0; 4]).unwrap();
 }
+
+#[test]
+fn an_oversized_request_is_refused_naming_the_cap_and_the_server_keeps_serving() {
+    let server = ServerProc::start(&["--max-request-bytes", "4096"]);
+    let conn = server.connect();
+    let mut b = RemoteBatch::make(
+        &conn,
+        &MakeOptions { overrides: Some(cheap(10.0, 30.0, 8)), num_envs: 2, ..Default::default() },
+    )
+    .unwrap();
+    b.reset(Some(0)).unwrap();
+    // 1000 f64 actions for 2 envs: 8000 bytes of actions, over the cap before any decoding.
+    let req =
+        p::StepRequest { v: Some(1), env_id: b.env_id(), actions: p::f64_bytes(&[0.0; 1000]), infos: None };
+    let bytes = p::encode(&req);
+    let (k, c) = raw_error(&conn, "step", bytes.clone());
+    assert_eq!(k, ErrorKind::Capacity, "{c}");
+    assert!(c.contains(&format!("{} bytes", bytes.len())) && c.contains("--max-request-bytes = 4096"), "{c}");
+    // Garbage over the cap is refused the same way (the size check comes first).
+    let (k, c) = raw_error(&conn, "make", vec![0xc1; 5000]);
+    assert_eq!(k, ErrorKind::Capacity, "{c}");
+    assert!(c.contains("5000 bytes"), "{c}");
+    // The same batch keeps stepping; a request just under the cap is decoded normally.
+    b.step(&[0.1; 4]).unwrap();
+    let under = p::StepRequest { actions: p::f64_bytes(&[0.0; 500]), ..req };
+    assert!(p::encode(&under).len() <= 4096);
+    let (k, c) = raw_error(&conn, "step", p::encode(&under));
+    assert_eq!(k, ErrorKind::Action, "{c}");
+    assert!(c.contains("500 values"), "{c}");
+}
+
+#[test]
+fn bad_server_options_are_refused_by_name() {
+    use env_server::server::{Server, ServerError, ServerOptions};
+    let opts = ServerOptions { max_request_bytes: 10, ..ServerOptions::default() };
+    let err = Server::start(&opts).unwrap_err();
+    assert!(matches!(err, ServerError::Option("max-request-bytes", _)), "{err}");
+    assert!(err.to_string().contains("1024"), "{err}");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_env_server"))
+        .args(["serve", "--listen", "tls/127.0.0.1:1", "--namespace", "badopts"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let msg = String::from_utf8_lossy(&out.stderr);
+    assert!(msg.contains("tls-cert"), "{msg}");
+}

@@ -1,14 +1,16 @@
 //! Run-time failures through the server (feature `fault-injection`): a mid-segment
 //! numerical failure is a `numerical` error reply naming the env, which autoresets on the
-//! next step; a panic while serving a request is an `internal` error reply and the server
-//! keeps serving (an env whose request panicked is dropped with a clear error).
+//! next step; the reply lists every failed env and carries the other envs' results
+//! (`partial`), equal to a batch without the fault; a panic while serving a request is an
+//! `internal` error reply and the server keeps serving (an env whose request panicked is
+//! dropped with a clear error).
 #![cfg(feature = "fault-injection")]
 
 mod common;
 
 use common::{ServerProc, cheap};
-use env_server::client::{ClientError, MakeOptions, RemoteBatch};
-use env_server::protocol::ErrorKind;
+use env_server::client::{ClientError, Connection, MakeOptions, PartialStep, RemoteBatch, StepOutput};
+use env_server::protocol::{self as p, ErrorKind};
 
 fn kind(e: ClientError) -> (ErrorKind, String) {
     match e {
@@ -71,4 +73,135 @@ fn a_panic_while_serving_is_an_internal_error_and_the_server_keeps_serving() {
     b.step(&[0.0; 4]).unwrap();
     assert!(server.running());
     b.close().unwrap();
+}
+
+fn inject(conn: &Connection, b: &RemoteBatch, env: usize, step: usize) {
+    let _: p::CloseReply = conn
+        .call("__fault", &serde_json::json!({"v": 1, "env_id": b.env_id(), "env": env, "step": step}))
+        .unwrap();
+}
+
+fn partial(e: ClientError) -> (ErrorKind, String, PartialStep) {
+    match e {
+        ClientError::Remote { kind, cause, partial: Some(p), .. } => (kind, cause, *p),
+        other => panic!("expected an error reply with `partial`, got {other:?}"),
+    }
+}
+
+/// Rows of env `i` of a step output (obs row, reward, flags, was_reset).
+fn row(o: &StepOutput, d: usize, i: usize) -> (Vec<f32>, f64, bool, bool, bool) {
+    (o.obs[i * d..(i + 1) * d].to_vec(), o.rewards[i], o.terminated[i], o.truncated[i], o.was_reset[i])
+}
+
+#[test]
+fn a_step_failing_for_some_envs_returns_the_others_results() {
+    use env_core::batch::AutoReset;
+    let server = ServerProc::start(&[]);
+    let conn = server.connect();
+    for mode in [AutoReset::NextStep, AutoReset::SameStep, AutoReset::Disabled] {
+        let mk = || {
+            RemoteBatch::make(
+                &conn,
+                &MakeOptions {
+                    overrides: Some(cheap(10.0, 40.0, 8)),
+                    num_envs: 4,
+                    autoreset: mode,
+                    threads: Some(2),
+                    ..Default::default()
+                },
+            )
+            .unwrap()
+        };
+        let (mut faulty, mut reference) = (mk(), mk());
+        let d = faulty.obs_dim();
+        faulty.reset(Some(7)).unwrap();
+        reference.reset(Some(7)).unwrap();
+        let actions: Vec<f64> = (0..4).flat_map(|i| common::action(i, 0)).collect();
+        inject(&conn, &faulty, 1, 2);
+        inject(&conn, &faulty, 3, 0);
+        let (k, cause, part) = partial(faulty.step(&actions).unwrap_err());
+        let want = reference.step(&actions).unwrap();
+        assert_eq!(k, ErrorKind::Numerical, "{mode:?}: {cause}");
+        assert!(cause.contains("env 1") && cause.contains("[1, 3]"), "{mode:?}: {cause}");
+        let failed: Vec<usize> = part.failed.iter().map(|f| f.env).collect();
+        assert_eq!(failed, vec![1, 3], "{mode:?}");
+        assert!(
+            part.failed.iter().all(|f| f.needs_reset && f.kind == ErrorKind::Numerical),
+            "{:?}",
+            part.failed
+        );
+        assert!(part.failed[1].cause.contains("env 3"), "{:?}", part.failed[1]);
+        // The envs that did not fail stepped exactly as without the fault.
+        for i in [0, 2] {
+            assert_eq!(row(&part.output, d, i), row(&want, d, i), "{mode:?}: env {i}");
+        }
+        assert_eq!(
+            part.output.infos.as_ref().unwrap()[0].time,
+            want.infos.as_ref().unwrap()[0].time,
+            "{mode:?}"
+        );
+        for i in [1, 3] {
+            assert_eq!(
+                row(&part.output, d, i),
+                (vec![0.0; d], 0.0, false, false, false),
+                "{mode:?}: env {i}"
+            );
+        }
+        if mode == AutoReset::Disabled {
+            // The failed envs must be reset by the client; then the batch steps again.
+            let (k, c) = kind(faulty.step(&actions).unwrap_err());
+            assert_eq!(k, ErrorKind::Episode, "{c}");
+            let req = p::ResetRequest {
+                mask: Some(p::bool_bytes(&[false, true, false, true])),
+                ..Default::default()
+            };
+            faulty.reset_with(&req).unwrap();
+            faulty.step(&actions).unwrap();
+        } else {
+            // The failed envs reset themselves on the next step; the others go on as the
+            // reference does.
+            let next = faulty.step(&actions).unwrap();
+            let want = reference.step(&actions).unwrap();
+            assert_eq!(next.was_reset, vec![false, true, false, true], "{mode:?}");
+            for i in [0, 2] {
+                assert_eq!(row(&next, d, i), row(&want, d, i), "{mode:?}: env {i} after the failure");
+            }
+        }
+        faulty.close().unwrap();
+        reference.close().unwrap();
+    }
+}
+
+#[test]
+fn step_batch_carries_the_partial_results_of_a_failing_batch() {
+    let server = ServerProc::start(&[]);
+    let conn = server.connect();
+    let mk = || {
+        RemoteBatch::make(
+            &conn,
+            &MakeOptions { overrides: Some(cheap(10.0, 40.0, 8)), num_envs: 2, ..Default::default() },
+        )
+        .unwrap()
+    };
+    let (mut a, mut b) = (mk(), mk());
+    a.reset(Some(0)).unwrap();
+    b.reset(Some(0)).unwrap();
+    inject(&conn, &a, 0, 1);
+    let item =
+        |env_id| p::StepRequest { v: None, env_id, actions: p::f64_bytes(&[0.2; 4]), infos: Some(false) };
+    let r: p::StepBatchReply = conn
+        .call("step_batch", &p::StepBatchRequest { v: 1, steps: vec![item(a.env_id()), item(b.env_id())] })
+        .unwrap();
+    let p::StepResult::Err(e) = &r.results[0] else { panic!("{:?}", r.results[0]) };
+    assert_eq!(e.error.kind, ErrorKind::Numerical);
+    let failed = e.error.failed.as_ref().expect("failed envs listed");
+    assert_eq!(failed.iter().map(|f| f.env).collect::<Vec<_>>(), vec![0]);
+    let part = e.error.partial.as_ref().expect("partial results");
+    let p::StepResult::Ok(other) = &r.results[1] else { panic!("{:?}", r.results[1]) };
+    // Env 1 of `a` and env 1 of `b` are seeded alike and got the same action.
+    let d = a.obs_dim();
+    let (pa, pb) = (p::f32s("obs", &part.obs).unwrap(), p::f32s("obs", &other.obs).unwrap());
+    assert_eq!(pa[d..2 * d], pb[d..2 * d]);
+    assert_eq!(pa[..d], vec![0.0; d][..]);
+    assert_eq!(a.step(&[0.2; 4]).unwrap().was_reset, vec![true, false]);
 }

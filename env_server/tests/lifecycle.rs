@@ -157,3 +157,39 @@ fn step_batch_steps_several_batches_and_reports_errors_per_item() {
     let again = y.step(&[0.1; 4]).unwrap();
     assert_eq!(again.obs, p::f32s("obs", &first.obs).unwrap(), "x and y are seeded alike");
 }
+
+#[cfg(unix)]
+#[test]
+fn sigterm_and_sigint_stop_the_server_cleanly_and_clients_see_it_gone() {
+    for sig in ["TERM", "INT"] {
+        let mut server = ServerProc::start(&[]);
+        let timeout = Duration::from_secs(5);
+        let conn = Connection::open(&server.options(timeout)).unwrap();
+        let mut b = RemoteBatch::make(
+            &conn,
+            &MakeOptions { overrides: Some(cheap(10.0, 30.0, 8)), num_envs: 2, ..Default::default() },
+        )
+        .unwrap();
+        b.reset(Some(0)).unwrap();
+        b.step(&[0.0; 4]).unwrap();
+        let t0 = Instant::now();
+        server.signal(sig);
+        // The token is withdrawn first: the client knows before the process exits.
+        while !conn.server_lost() && t0.elapsed() < Duration::from_secs(2) {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let lost = t0.elapsed();
+        assert!(conn.server_lost(), "SIG{sig}: the client did not see the server's token vanish within 2 s");
+        let status = server.wait_exit(Duration::from_secs(10)).expect("the server exits within 10 s");
+        eprintln!(
+            "SIG{sig}: the client saw the server gone after {lost:?}, it exited after {:?}",
+            t0.elapsed()
+        );
+        assert_eq!(status.code(), Some(0), "SIG{sig}: {status:?}");
+        let t1 = Instant::now();
+        let err = b.step(&[0.0; 4]).unwrap_err();
+        assert!(matches!(err, ClientError::ServerLost { .. }), "{err}");
+        assert!(t1.elapsed() < Duration::from_millis(100));
+        std::mem::forget(b);
+    }
+}

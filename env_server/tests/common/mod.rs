@@ -26,17 +26,22 @@ impl ServerProc {
     /// Starts a server on a free port with extra CLI arguments and waits for its ready line
     /// (≤ 30 s); retries on another port when the port was taken meanwhile.
     pub fn start(extra: &[&str]) -> Self {
+        Self::start_on("tcp", extra)
+    }
+
+    /// [`ServerProc::start`] with a listen endpoint of another Zenoh scheme (`tls`).
+    pub fn start_on(scheme: &str, extra: &[&str]) -> Self {
         for _ in 0..4 {
-            if let Some(s) = Self::try_start(extra) {
+            if let Some(s) = Self::try_start(scheme, extra) {
                 return s;
             }
         }
         panic!("env_server did not start on 4 free ports");
     }
 
-    fn try_start(extra: &[&str]) -> Option<Self> {
+    fn try_start(scheme: &str, extra: &[&str]) -> Option<Self> {
         let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-        let listen = format!("tcp/127.0.0.1:{port}");
+        let listen = format!("{scheme}/127.0.0.1:{port}");
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
         let namespace = format!("t{}x{n}", std::process::id());
         let id = format!("srv{n}");
@@ -71,8 +76,8 @@ impl ServerProc {
         let endpoint = line
             .split_whitespace()
             .nth(4)
-            .and_then(|l| l.split(',').find(|e| e.starts_with("tcp/127.0.0.1:")))
-            .unwrap_or_else(|| panic!("no tcp/127.0.0.1 locator in {line}"))
+            .and_then(|l| l.split(',').find(|e| e.starts_with(&format!("{scheme}/127.0.0.1:"))))
+            .unwrap_or_else(|| panic!("no {scheme}/127.0.0.1 locator in {line}"))
             .to_string();
         assert!(line.ends_with(&format!("namespace {namespace} id {id}")), "{line}");
         assert_eq!(endpoint, listen);
@@ -104,6 +109,31 @@ impl ServerProc {
     /// Whether the process still runs.
     pub fn running(&mut self) -> bool {
         self.child.try_wait().map(|s| s.is_none()).unwrap_or(false)
+    }
+
+    /// Sends a signal (`TERM`, `INT`, ...) with the `kill` utility.
+    #[cfg(unix)]
+    pub fn signal(&self, sig: &str) {
+        let ok = Command::new("kill")
+            .args([&format!("-{sig}"), &self.child.id().to_string()])
+            .status()
+            .expect("run kill")
+            .success();
+        assert!(ok, "kill -{sig} failed");
+    }
+
+    /// Waits up to `timeout` for the process to exit; its status, or `None` if it still runs.
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
+        let deadline = std::time::Instant::now() + timeout;
+        loop {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return Some(status);
+            }
+            if std::time::Instant::now() >= deadline {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
     }
 }
 
