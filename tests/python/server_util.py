@@ -33,15 +33,16 @@ def free_port() -> int:
 
 
 class Server:
-    """``env_server serve`` as a child process; ``stop()`` kills it."""
+    """``env_server serve`` as a child process; ``stop()`` kills it. ``scheme``: the Zenoh
+    scheme of its listen endpoint (``tcp``, or ``tls`` with the ``--tls-*`` options in ``extra``)."""
 
-    def __init__(self, *extra: str):
+    def __init__(self, *extra: str, scheme: str = "tcp"):
         if not BINARY.exists():
             pytest.fail(f"{BINARY} missing: build it with `cargo build --release -p env_server`")
         self.namespace = f"py{os.getpid()}x{free_port()}"
         self.id = "pysrv"
         for _ in range(4):
-            self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+            self.endpoint = f"{scheme}/127.0.0.1:{free_port()}"
             args = ["serve", "--listen", self.endpoint, "--namespace", self.namespace, "--id", self.id]
             self.proc = subprocess.Popen([str(BINARY), *args, *extra], stdout=subprocess.PIPE, text=True)
             lines: queue.Queue[str] = queue.Queue()

@@ -106,3 +106,58 @@ def test_a_killed_server_raises_server_error_within_the_timeout():
     finally:
         if s.proc.poll() is None:
             s.stop()
+
+
+def test_a_step_failing_for_some_envs_reports_them_and_the_others_results(server):
+    """Fault injection (the server built with the `fault-injection` feature, as `make
+    py-test` builds it): env 1 fails mid-segment; NumericalError names it in `failed_envs`
+    and `partial` holds the other envs' results, equal to the in-process env's."""
+    env = remote(server, 3)
+    local = vortex_gym.VortexVectorEnv(3, **CHEAP)
+    try:
+        env.reset(seed=2)
+        local.reset(seed=2)
+        try:
+            env._call("__fault", {"v": 1, "env_id": env.env_id, "env": 1, "step": 2})
+        except vortex_gym.ServerError as err:
+            pytest.skip(f"the server has no fault-injection hook: {err}")
+        a = np.array([[0.2, 0.1], [0.0, -0.3], [-0.5, 0.5]])
+        with pytest.raises(vortex_gym.NumericalError, match="env 1") as info:
+            env.step(a)
+        np.testing.assert_array_equal(info.value.failed_envs, [1])
+        obs, rewards, terminated, truncated, _ = info.value.partial
+        want = local.step(a)
+        for i in (0, 2):
+            np.testing.assert_array_equal(obs[i], want[0][i])
+            assert rewards[i] == want[1][i] and terminated[i] == want[2][i] and truncated[i] == want[3][i]
+        assert (obs[1] == 0).all() and rewards[1] == 0.0
+        # Env 1 resets itself on the next step (NEXT_STEP), the others go on.
+        obs, rewards, *_ = env.step(a)
+        assert rewards[1] == 0.0
+        np.testing.assert_array_equal(obs[[0, 2]], local.step(a)[0][[0, 2]])
+    finally:
+        env.close()
+        local.close()
+
+
+def test_sigterm_stops_the_server_cleanly_and_the_client_sees_it_gone():
+    import signal
+
+    s = Server()
+    try:
+        env = RemoteVectorEnv(1, connect=s.endpoint, namespace=s.namespace, timeout=5.0, **CHEAP)
+        env.reset(seed=0)
+        t0 = time.monotonic()
+        s.proc.send_signal(signal.SIGTERM)
+        assert s.proc.wait(timeout=10) == 0
+        deadline = time.monotonic() + 2.0
+        while not env._lost and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert env._lost, "the server's liveliness token did not vanish"
+        assert time.monotonic() - t0 < 3.0
+        with pytest.raises(vortex_gym.ServerError, match="gone"):
+            env.step([[0.0, 0.0]])
+        env.close()
+    finally:
+        if s.proc.poll() is None:
+            s.stop()

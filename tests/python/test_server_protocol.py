@@ -168,3 +168,12 @@ def test_client_lease_frees_envs_when_the_token_vanishes(server):
     finally:
         a.close()
         b.close()
+
+
+def test_an_oversized_request_gets_a_capacity_error(session, server):
+    """Over the default --max-request-bytes (4 MiB = 4194304 bytes, docs/protocol.md)."""
+    big = msgpack.packb({"v": 1, "toml": "#" * (4 * 2**20)})
+    cause = error(call(session, server, "make", big), "capacity")
+    assert f"{len(big)} bytes" in cause and "4194304" in cause, cause
+    env_id = ok(call(session, server, "make", {"v": 1, "overrides": CHEAP}))["env_id"]
+    ok(call(session, server, "close", {"v": 1, "env_id": env_id}))

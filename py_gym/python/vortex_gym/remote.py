@@ -14,7 +14,13 @@ autoreset modes, the infos layout): the same seeds give bit-identical observatio
 Every request has a timeout (``timeout`` seconds): a server that does not answer, or is
 gone, raises :class:`vortex_gym.ServerError`; error replies raise the matching exception
 (``ConfigError``, ``ActionError``, ``EpisodeError``, ``NumericalError``, else
-``ServerError``).
+``ServerError``). A step that fails for some envs only raises ``NumericalError`` with
+``failed_envs`` (their indices; they reset on the next step, or need a masked reset under
+``DISABLED``) and ``partial`` (the step's five results, valid for the other envs).
+
+TLS (``tls/HOST:PORT`` endpoints): ``tls={"root_ca": "ca.pem", "cert": "client.pem",
+"key": "client.key"}`` (``cert`` and ``key`` only for a server that requires client
+certificates); a refused handshake raises ``ServerError`` at once.
 """
 
 from __future__ import annotations
@@ -44,11 +50,26 @@ PROTOCOL_VERSION = 1
 _ERRORS = {"config": ConfigError, "action": ActionError, "episode": EpisodeError, "numerical": NumericalError}
 
 
-def _zenoh_config(connect: Sequence[str], mode: str = "client") -> zenoh.Config:
+_TLS_KEYS = {"root_ca": "root_ca_certificate", "cert": "connect_certificate", "key": "connect_private_key"}
+
+
+def _zenoh_config(connect: Sequence[str], mode: str = "client", tls: dict[str, Any] | None = None) -> zenoh.Config:
     conf = zenoh.Config()
-    conf.insert_json5("mode", f'"{mode}"')
-    conf.insert_json5("connect/endpoints", "[" + ",".join(f'"{e}"' for e in connect) + "]")
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    if tls is not None:
+        if not isinstance(tls, dict) or set(tls) - set(_TLS_KEYS):
+            raise ConfigError(f"invalid `tls` = {tls!r}: allowed a dict with keys {sorted(_TLS_KEYS)} (PEM file paths)")
+        if ("cert" in tls) != ("key" in tls):
+            raise ConfigError("invalid `tls`: `cert` and `key` go together (give both or neither)")
+        for name, key in _TLS_KEYS.items():
+            if name in tls:
+                path = Path(tls[name])
+                if not path.is_file():
+                    raise ConfigError(f"invalid `tls[{name!r}]` = {str(path)!r}: no such file (a PEM file)")
+                conf.insert_json5(f"transport/link/tls/{key}", json.dumps(str(path.resolve())))
+        conf.insert_json5("transport/link/tls/enable_mtls", "true" if "cert" in tls else "false")
     return conf
 
 
@@ -71,7 +92,8 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
     sent as text); ``autoreset_mode``; ``connect`` (a Zenoh endpoint or a list of them);
     ``namespace``; ``server_id`` (None: the first server alive in the namespace);
     ``timeout`` (seconds per request); ``threads`` (the server's threads for this batch;
-    None: its choice); any ``EnvConfig`` field as a keyword argument (sent as overrides).
+    None: its choice); ``tls`` (PEM paths ``root_ca``, ``cert``, ``key``; module docs); any
+    ``EnvConfig`` field as a keyword argument (sent as overrides).
     """
 
     def __init__(
@@ -87,6 +109,7 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         threads: int | None = None,
         config: str | Path | None = None,
         copy: bool = True,
+        tls: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
         mode = _mode_of(autoreset_mode)
@@ -98,7 +121,14 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         self._session: zenoh.Session | None = None
         self._lost = False
         endpoints = [connect] if isinstance(connect, str) else list(connect)
-        self._session = zenoh.open(_zenoh_config(endpoints))
+        conf = _zenoh_config(endpoints, tls=tls)
+        try:
+            self._session = zenoh.open(conf)
+        except zenoh.ZError as err:
+            raise ServerError(
+                f"cannot connect to {endpoints}: {err} (is the server running there? a `tls/` endpoint needs "
+                "`tls={'root_ca': ...}` and, if it requires client auth, a `cert` and `key` its CA signed)"
+            ) from None
         try:
             self.server_id = server_id or self._discover()
             self.client_id = f"py-{uuid.uuid4().hex}"
@@ -176,7 +206,11 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
                 raise ServerError(f"`{op}`: a reply of protocol version {out.get('v')!r}, expected 1")
             if "error" in out:
                 e = out["error"]
-                raise _ERRORS.get(e["kind"], ServerError)(f"{e['cause']} (server: {e['kind']}; {e['remedy']})")
+                exc = _ERRORS.get(e["kind"], ServerError)(f"{e['cause']} (server: {e['kind']}; {e['remedy']})")
+                if "partial" in e and "failed" in e:
+                    exc.failed_envs = np.array([f["env"] for f in e["failed"]], dtype=np.int64)
+                    exc.partial = self._step_result(e["partial"])
+                raise exc
             return out
         if self._lost:
             raise ServerError(f"server `{self.server_id}` is gone (its liveliness token vanished)")
@@ -204,6 +238,10 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         if a.shape != (self.num_envs, 2):
             raise ActionError(f"invalid `actions`: shape {a.shape}: allowed shape ({self.num_envs}, 2)")
         r = self._call("step", {"v": PROTOCOL_VERSION, "env_id": self.env_id, "actions": a.tobytes()})
+        return self._step_result(r)
+
+    def _step_result(self, r: dict[str, Any]):
+        """A step reply as Gymnasium's five results."""
         n, d = self.num_envs, self.obs_dim
         obs = np.frombuffer(r["obs"], "<f4").reshape(n, d).copy()
         rewards = np.frombuffer(r["rewards"], "<f8").copy()
