@@ -179,3 +179,143 @@ fn tls_options_are_checked_and_named() {
         serde_json::from_str(&c.get_json("transport/link/tls/enable_mtls").unwrap()).unwrap();
     assert_eq!(got, Some(true));
 }
+
+/// `env_server serve` with `args` behind a router (no listen endpoint): waits for its ready
+/// line; killed on drop.
+struct Behind(std::process::Child);
+
+impl Behind {
+    fn start(args: &[&str]) -> Result<Self, String> {
+        use std::io::{BufRead, BufReader};
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_env_server"))
+            .arg("serve")
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let (out, err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());
+        let (tx, rx) = std::sync::mpsc::channel();
+        let tx2 = tx.clone();
+        std::thread::spawn(move || {
+            for l in BufReader::new(out).lines().map_while(Result::ok) {
+                let _ = tx.send(Ok(l));
+            }
+        });
+        std::thread::spawn(move || {
+            for l in BufReader::new(err).lines().map_while(Result::ok) {
+                let _ = tx2.send(Err(l));
+            }
+        });
+        let mut stderr = String::new();
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while let Ok(line) = rx.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
+            match line {
+                Ok(l) if l.starts_with("env_server ready") => return Ok(Self(child)),
+                Ok(_) => {}
+                Err(l) => {
+                    stderr.push_str(&l);
+                    stderr.push('\n');
+                    if let Ok(Some(_)) = child.try_wait() {
+                        break;
+                    }
+                }
+            }
+            if let Ok(Some(_)) = child.try_wait() {
+                break;
+            }
+        }
+        let _ = child.kill();
+        let status = child.wait().unwrap();
+        Err(format!("{status}: {stderr}"))
+    }
+}
+
+impl Drop for Behind {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn servers_behind_a_tls_router_with_client_certificates() {
+    let dir = TempDir::new("router");
+    let (ca_pem, issuer) = ca(&dir.0, "good");
+    let (rt_cert, rt_key) = leaf(&dir.0, "router", &["127.0.0.1"], &issuer);
+    let (sv_cert, sv_key) = leaf(&dir.0, "server", &["gpu1"], &issuer);
+    let (cl_cert, cl_key) = leaf(&dir.0, "trainer", &["trainer"], &issuer);
+    let (_, rogue) = ca(&dir.0, "rogue");
+    let (rg_cert, rg_key) = leaf(&dir.0, "rogue-server", &["gpu9"], &rogue);
+    let tls_args = |cert: &Path, key: &Path| {
+        vec![
+            "--tls-root-ca".to_string(),
+            s(&ca_pem).into(),
+            "--tls-cert".into(),
+            s(cert).into(),
+            "--tls-key".into(),
+            s(key).into(),
+            "--tls-client-auth".into(),
+        ]
+    };
+    // The router (env_server in router mode; it hosts no envs of this deployment's clients
+    // here, --max-envs 1), listening on TLS with client auth.
+    let router_args: Vec<String> = vec!["--mode".into(), "router".into(), "--max-envs".into(), "1".into()]
+        .into_iter()
+        .chain(tls_args(&rt_cert, &rt_key))
+        .collect();
+    let router = ServerProc::start_on("tls", &router_args.iter().map(String::as_str).collect::<Vec<_>>());
+    let ns = router.namespace.clone();
+    let behind = |id: &str, cert: &Path, key: &Path| {
+        let mut a: Vec<String> = vec![
+            "--mode",
+            "client",
+            "--connect",
+            &router.endpoint,
+            "--namespace",
+            &ns,
+            "--id",
+            id,
+            "--max-envs",
+            "8",
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect();
+        a.extend(tls_args(cert, key));
+        Behind::start(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let _gpu1 =
+        behind("gpu1", &sv_cert, &sv_key).expect("a server with a certificate of the CA joins the router");
+    // A server whose certificate another CA signed cannot join: it exits with an error.
+    let err =
+        behind("gpu9", &rg_cert, &rg_key).err().expect("a server of another CA is refused by the router");
+    assert!(err.contains("exit status: 1"), "{err}");
+
+    let opts = env_server::client::ClientOptions {
+        server_id: Some("gpu1".into()),
+        tls: TlsOptions {
+            root_ca: Some(ca_pem.clone()),
+            cert: Some(cl_cert),
+            key: Some(cl_key),
+            client_auth: false,
+        },
+        ..router.options(Duration::from_secs(10))
+    };
+    let conn = Connection::open(&opts).expect("a trainer with a certificate reaches gpu1 through the router");
+    let mut b = RemoteBatch::make(
+        &conn,
+        &MakeOptions { overrides: Some(cheap(10.0, 30.0, 8)), num_envs: 2, ..Default::default() },
+    )
+    .unwrap();
+    assert_eq!(b.spec().server_id, "gpu1");
+    b.reset(Some(0)).unwrap();
+    assert!(b.step(&[0.0; 4]).unwrap().rewards.iter().all(|r| r.is_finite()));
+    b.close().unwrap();
+    // Without a client certificate the router refuses the trainer.
+    let no_cert = env_server::client::ClientOptions {
+        tls: TlsOptions { root_ca: Some(ca_pem), ..Default::default() },
+        ..opts.clone()
+    };
+    assert!(matches!(Connection::open(&no_cert), Err(ClientError::Connect { .. })));
+}
