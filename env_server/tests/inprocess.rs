@@ -45,10 +45,10 @@ fn an_in_process_server_serves_and_stops_cleanly() {
     // Stop must not hang: run it on a thread and bound it.
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
-        server.stop();
-        let _ = tx.send(());
+        let _ = tx.send(server.stop());
     });
-    rx.recv_timeout(Duration::from_secs(15)).expect("Server::stop returned within 15 s");
+    let freed = rx.recv_timeout(Duration::from_secs(15)).expect("Server::stop returned within 15 s");
+    assert_eq!(freed, 2, "stop frees every env");
     let t0 = Instant::now();
     let err = b.step(&[0.0; 4]).unwrap_err();
     assert!(t0.elapsed() < Duration::from_secs(4), "{:?}", t0.elapsed());
