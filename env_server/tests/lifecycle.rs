@@ -193,3 +193,30 @@ fn sigterm_and_sigint_stop_the_server_cleanly_and_clients_see_it_gone() {
         std::mem::forget(b);
     }
 }
+
+#[cfg(unix)]
+#[test]
+fn a_request_in_flight_at_sigterm_still_gets_its_reply() {
+    let mut server = ServerProc::start(&[]);
+    let conn = Connection::open(&server.options(Duration::from_secs(60))).unwrap();
+    // The paper config: the planner sweeps 41 formations per env (hundreds of ms each).
+    let mut b =
+        RemoteBatch::make(&conn, &MakeOptions { num_envs: 2, threads: Some(1), ..Default::default() })
+            .unwrap();
+    b.reset(Some(0)).unwrap();
+    let t0 = Instant::now();
+    let worker = std::thread::spawn(move || {
+        let r = b.plan("planner");
+        std::mem::forget(b);
+        (r, t0.elapsed())
+    });
+    std::thread::sleep(Duration::from_millis(50));
+    server.signal("TERM");
+    let signalled = t0.elapsed();
+    let (r, took) = worker.join().unwrap();
+    assert!(took > signalled, "the plan ended before the signal ({took:?}): nothing was in flight");
+    let actions = r.expect("the request in flight when SIGTERM arrived is answered");
+    assert_eq!(actions.len(), 4);
+    assert!(actions.iter().all(|a| a.abs() <= 1.0), "{actions:?}");
+    assert_eq!(server.wait_exit(Duration::from_secs(30)).and_then(|s| s.code()), Some(0));
+}
