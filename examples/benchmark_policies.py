@@ -12,7 +12,9 @@ planner that leaves its formation only for an optimum ``M`` decades of ξ better
 ``run.json`` and ``model.zip``, see ``vortex_gym.train``) whose scenario matches — or all of
 them with ``--agents-everywhere`` (how a policy trained on one scenario does on the others) —
 twice: ``agent:<run>`` (the final model) and ``agent_best:<run>`` (the best model on the
-training-time held-out evaluation seeds 1 000 000 + k, disjoint from these).
+training-time held-out evaluation seeds 1 000 000 + k, disjoint from these). An agent trained with
+``--observation dict`` or ``--turn agent`` flies envs with its spaces (read from its
+``run.json``); a recurrent agent (``recurrent_ppo``) carries its LSTM state through the episode.
 
 Every policy flies one episode per seed, the same seeds for every policy (the same truth,
 start, initial estimate and measurement noise): the comparison is paired. The seeds start at
@@ -122,11 +124,24 @@ class PerEnv:
 
 def run_policy(scenario: str, spec: str, seeds: list[int], env_kwargs: dict[str, Any]) -> dict[str, Any]:
     env_id = IDS[scenario]
+    kind, _, arg = spec.partition(":")
+    agent = None
+    if kind in ("agent", "agent_best"):
+        from vortex_gym.train import AgentPolicy
+
+        # An agent trained with the dict observation or the turn option acts in envs with
+        # the same spaces (its run.json says which); a recurrent agent's LSTM state is
+        # carried below (state, episode_start).
+        agent = AgentPolicy.load(arg, best=kind == "agent_best")
+        opts = agent.env_kwargs
+        env_kwargs = {**env_kwargs, **opts}
+        if "action" in opts:
+            env_kwargs["action"] = {**dict(env_kwargs.get("action") or {}), **opts["action"]}
     venv = gym.make_vec(
         env_id, len(seeds), vectorization_mode="vector_entry_point", autoreset_mode=AutoresetMode.DISABLED,
         compute_xi_true=True, **env_kwargs,
     )  # fmt: skip
-    policy = make_policy(spec, venv, scenario)
+    policy = agent if agent is not None else make_policy(spec, venv, scenario)
     obs, info = venv.reset(seed=seeds)
     errors, xis, times = [info["estimate_error"].copy()], [], [info["time"].copy()]
     state, start = None, np.ones(len(seeds), dtype=bool)

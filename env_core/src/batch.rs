@@ -1,7 +1,7 @@
 //! Many environments stepped at once on a thread pool.
 //!
 //! A [`Batch`] owns `n` [`Env`]s (each with its own config; all with the same observation
-//! length) and a rayon pool. [`Batch::step`] validates first — every buffer length, every
+//! length and action dimension) and a rayon pool. [`Batch::step`] validates first — every buffer length, every
 //! env's action (a NaN anywhere is an [`Error::Action`] naming the env) and every env's
 //! episode state — and no env moves when that fails. It then steps all envs in parallel,
 //! writing observations, rewards and flags into the caller's buffers.
@@ -27,6 +27,13 @@
 //!   (before any env moves); the caller resets the ended ones with [`Batch::reset_envs`]
 //!   and a mask (Gymnasium's `AutoresetMode.DISABLED` with `options={"reset_mask": ...}`).
 //!
+//! # Threads
+//! The pool is used only when the work of a call is worth the hand-off: a batch of one env
+//! or on one thread, or whose envs' steps have recently cost less than
+//! [`PARALLEL_MIN_WORK`] in total (a running estimate from the wall time of the last calls,
+//! [`Batch::step`]), steps on the calling thread. The results are the same either way
+//! (each env is independent); only the speed differs.
+//!
 //! # Seeding
 //! [`Batch::reset`] with seed `s` seeds env `i` with `s + i`; [`Batch::reset_envs`] takes
 //! one seed (or none) per env. Autoresets continue each env's own stream, so env `i`
@@ -40,6 +47,12 @@ use serde::{Deserialize, Serialize};
 
 /// Largest thread pool a batch accepts (0 means one thread per core).
 pub const MAX_THREADS: usize = 1024;
+
+/// Smallest estimated work of one [`Batch::step`] call (the sum of its envs' steps, CPU
+/// time) worth handing to the pool: 200 µs. Waking idle pool workers and collecting the
+/// results costs tens of µs (more on a loaded machine), so a batch of cheap steps (short
+/// segments, small grids) runs faster on the calling thread.
+pub const PARALLEL_MIN_WORK: std::time::Duration = std::time::Duration::from_micros(200);
 
 /// When an ended env of a batch is reset.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -94,6 +107,7 @@ fn step_one(
             AutoReset::SameStep => {
                 final_row.copy_from_slice(row);
                 slot.final_info.clone_from(env.info());
+                slot.final_marginals.clone_from(&env.summary().marginals);
                 slot.has_final = true;
                 slot.was_reset = true;
                 env.reset(None, row).map_err(|e| e.in_env(i))?;
@@ -114,6 +128,8 @@ struct Slot {
     /// SameStep: the env ended in the last call (its final obs/info are kept).
     has_final: bool,
     final_info: StepInfo,
+    /// SameStep: the 1-D marginal posteriors at the end of the episode that ended.
+    final_marginals: Vec<Vec<f64>>,
 }
 
 /// A batch of environments (see the [module docs](self)).
@@ -122,8 +138,12 @@ pub struct Batch {
     slots: Vec<Slot>,
     final_obs: Vec<f32>,
     obs_dim: usize,
+    action_dim: usize,
     autoreset: AutoReset,
     pool: rayon::ThreadPool,
+    /// Running estimate of one env step's CPU time (s), from the last calls of
+    /// [`Batch::step`]; `None` before the first one (which uses the pool).
+    step_cost: Option<f64>,
 }
 
 impl std::fmt::Debug for Batch {
@@ -134,6 +154,11 @@ impl std::fmt::Debug for Batch {
             .field("autoreset", &self.autoreset)
             .finish()
     }
+}
+
+/// The `action.turn` giving actions of `dim` components, for error messages.
+fn configs_turn(dim: usize) -> &'static str {
+    if dim == 3 { "`agent`" } else { "`fixed`" }
 }
 
 /// Whether env `k` of `envs` was built from a config equal to `cfg`.
@@ -150,14 +175,25 @@ impl Batch {
             return Err(Error::config("num_envs", 0, "at least 1"));
         }
         let obs_dim = configs[0].obs_dim();
+        let action_dim = configs[0].action_dim();
         let mut envs: Vec<Env> = Vec::with_capacity(configs.len());
         let mut validated: Vec<usize> = Vec::new();
         for (i, cfg) in configs.into_iter().enumerate() {
+            if cfg.action_dim() != action_dim {
+                return Err(Error::config(
+                    format!("envs[{i}].action.turn"),
+                    cfg.action.turn.name(),
+                    format!(
+                        "{} (the same action dimension in every env of a batch)",
+                        configs_turn(action_dim)
+                    ),
+                ));
+            }
             if cfg.obs_dim() != obs_dim {
                 return Err(Error::config(
                     format!("envs[{i}].n_vehicles"),
                     cfg.n_vehicles,
-                    format!("{} (the same N in every env of a batch)", (obs_dim - 13) / 4),
+                    format!("{} (the same N in every env of a batch)", (obs_dim - 11 - action_dim) / 4),
                 ));
             }
             // Validate each distinct config once (a batch usually repeats one config): a
@@ -182,14 +218,23 @@ impl Batch {
             slots: vec![Slot::default(); n],
             final_obs: vec![0.0; n * obs_dim],
             obs_dim,
+            action_dim,
             autoreset,
             pool,
+            step_cost: None,
         })
     }
 
     /// `n` copies of one config.
     pub fn uniform(config: EnvConfig, n: usize, threads: usize, autoreset: AutoReset) -> Result<Self> {
         Self::new(vec![config; n], threads, autoreset)
+    }
+
+    /// The running estimate of one env step's CPU time from the last calls of
+    /// [`Batch::step`] (`None` before the first): below [`PARALLEL_MIN_WORK`] for the whole
+    /// batch, calls step on the calling thread (module docs, Threads).
+    pub fn step_cost(&self) -> Option<std::time::Duration> {
+        self.step_cost.map(std::time::Duration::from_secs_f64)
     }
 
     /// Number of envs.
@@ -203,6 +248,10 @@ impl Batch {
     /// Observation length of every env.
     pub fn obs_dim(&self) -> usize {
         self.obs_dim
+    }
+    /// Number of action components of every env (2, or 3 with `action.turn = "agent"`).
+    pub fn action_dim(&self) -> usize {
+        self.action_dim
     }
     /// The autoreset mode.
     pub fn autoreset(&self) -> AutoReset {
@@ -237,6 +286,11 @@ impl Batch {
     /// SameStep: the final info of env `i` if it ended in the last call.
     pub fn final_info(&self, i: usize) -> Option<&StepInfo> {
         self.slots[i].has_final.then_some(&self.slots[i].final_info)
+    }
+    /// SameStep: the 1-D marginal posteriors (one per parameter axis) at the end of env
+    /// `i`'s episode if it ended in the last call (the `marginals` of its final observation).
+    pub fn final_marginals(&self, i: usize) -> Option<&[Vec<f64>]> {
+        self.slots[i].has_final.then_some(self.slots[i].final_marginals.as_slice())
     }
 
     /// Resets every env (env `i` seeded `seed + i` when a seed is given), writing the
@@ -286,7 +340,11 @@ impl Batch {
                         slot.has_final = false;
                         return Ok(());
                     }
-                    *slot = Slot { final_info: std::mem::take(&mut slot.final_info), ..Slot::default() };
+                    *slot = Slot {
+                        final_info: std::mem::take(&mut slot.final_info),
+                        final_marginals: std::mem::take(&mut slot.final_marginals),
+                        ..Slot::default()
+                    };
                     slot.was_reset = true;
                     let opts = options.get(i).unwrap_or(&none);
                     env.reset_with(seeds[i], opts, row).map_err(|e| e.in_env(i))
@@ -302,7 +360,7 @@ impl Batch {
         self.envs[i].needs_reset()
     }
 
-    /// Steps every env with its action (`actions`: `len × 2`, row-major), writing
+    /// Steps every env with its action (`actions`: `len × action_dim`, row-major), writing
     /// observations (`len × obs_dim`), rewards and flags (`len` each). Every action is
     /// checked before any env moves. A run-time failure returns the error of the lowest
     /// failing env ([module docs](self)); [`Batch::step_each`] returns every env's.
@@ -331,22 +389,52 @@ impl Batch {
         truncated: &mut [bool],
     ) -> Result<Vec<Result<()>>> {
         let n = self.envs.len();
-        self.check_len("actions", actions.len(), 2 * n)?;
+        let ad = self.action_dim;
+        self.check_len("actions", actions.len(), ad * n)?;
         self.check_len("obs", obs.len(), n * self.obs_dim)?;
         self.check_len("rewards", rewards.len(), n)?;
         self.check_len("terminated", terminated.len(), n)?;
         self.check_len("truncated", truncated.len(), n)?;
-        for (i, (a, env)) in actions.chunks_exact(2).zip(&self.envs).enumerate() {
+        for (i, (a, env)) in actions.chunks_exact(ad).zip(&self.envs).enumerate() {
             // An env about to autoreset ignores its action, but a NaN is still refused.
-            Env::check_action(a).map_err(|e| e.in_env(i))?;
+            env.check_action(a).map_err(|e| e.in_env(i))?;
             if !self.slots[i].pending && env.needs_reset() {
                 return Err(Error::EpisodeFinished { env: Some(i) });
             }
         }
         let d = self.obs_dim;
         let mode = self.autoreset;
+        let threads = self.pool.current_num_threads();
+        // The work of this call, estimated from the last ones (module docs, Threads).
+        let small = self.step_cost.is_some_and(|c| c * (n as f64) < PARALLEL_MIN_WORK.as_secs_f64());
+        let serial = n == 1 || threads == 1 || small;
+        let start = std::time::Instant::now();
+        let result = self.step_envs(serial, mode, d, actions, obs, rewards, terminated, truncated);
+        // CPU time per env step: the wall time, times the threads busy when parallel.
+        let busy = if serial { 1 } else { threads.min(n) };
+        let cost = start.elapsed().as_secs_f64() * busy as f64 / n as f64;
+        self.step_cost = Some(self.step_cost.map_or(cost, |c| 0.75 * c + 0.25 * cost));
+        Ok(result)
+    }
+
+    /// The stepping part of [`Batch::step_each`] (inputs checked), on the calling thread or
+    /// on the pool: one result per env, in env order.
+    #[allow(clippy::too_many_arguments)]
+    fn step_envs(
+        &mut self,
+        serial: bool,
+        mode: AutoReset,
+        d: usize,
+        actions: &[f64],
+        obs: &mut [f32],
+        rewards: &mut [f64],
+        terminated: &mut [bool],
+        truncated: &mut [bool],
+    ) -> Vec<Result<()>> {
+        let n = self.envs.len();
+        let ad = self.action_dim;
         let Self { envs, slots, final_obs, pool, .. } = self;
-        if n == 1 || pool.current_num_threads() == 1 {
+        if serial {
             // On the calling thread: a hand-off to an idle pool worker costs more than a
             // small env's step (tens of µs of wake-up) and gains nothing.
             let mut results = Vec::with_capacity(n);
@@ -357,19 +445,19 @@ impl Batch {
                     i,
                     &mut envs[i],
                     &mut slots[i],
-                    &actions[2 * i..2 * i + 2],
+                    &actions[ad * i..ad * (i + 1)],
                     &mut obs[row.clone()],
                     &mut final_obs[row],
                     (&mut rewards[i], &mut terminated[i], &mut truncated[i]),
                 ));
             }
-            return Ok(results);
+            return results;
         }
         let results: Vec<Result<()>> = pool.install(|| {
             (
                 envs.par_iter_mut(),
                 slots.par_iter_mut(),
-                actions.par_chunks(2),
+                actions.par_chunks(ad),
                 obs.par_chunks_mut(d),
                 final_obs.par_chunks_mut(d),
                 rewards.par_iter_mut(),
@@ -384,7 +472,7 @@ impl Batch {
         });
         // In env order, whatever the threads' order (collect keeps it): `step` returns the
         // lowest failing index.
-        Ok(results)
+        results
     }
 
     fn check_len(&self, field: &str, got: usize, want: usize) -> Result<()> {

@@ -189,15 +189,15 @@ pub struct SpecReply {
     pub num_envs: usize,
     /// Observation length per env.
     pub obs_dim: usize,
-    /// Action length per env (2).
+    /// Action length per env (2; 3 with `action.turn = "agent"`).
     pub action_dim: usize,
     /// Observation lower bounds (`f32`, `obs_dim`).
     pub obs_low: ByteBuf,
     /// Observation upper bounds (`f32`, `obs_dim`).
     pub obs_high: ByteBuf,
-    /// Action lower bounds (`f64`, `action_dim`: `[-1, -1]`).
+    /// Action lower bounds (`f64`, `action_dim`: `[-1, -1]`, or `[-1, -1, -1]`).
     pub action_low: ByteBuf,
-    /// Action upper bounds (`f64`, `action_dim`: `[1, 1]`).
+    /// Action upper bounds (`f64`, `action_dim`: `[1, 1]`, or `[1, 1, 1]`).
     pub action_high: ByteBuf,
     /// The physical formation the action box maps to.
     pub formation: FormationBounds,
@@ -260,7 +260,7 @@ pub struct StepRequest {
     pub v: Option<u32>,
     /// The batch.
     pub env_id: u64,
-    /// Actions (`f64`, `num_envs × 2`, row-major).
+    /// Actions (`f64`, `num_envs × action_dim`, row-major).
     pub actions: ByteBuf,
     /// Whether the reply carries `infos` (default true).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -350,7 +350,7 @@ pub struct PlanReply {
     pub env_id: u64,
     /// The policy's name.
     pub policy: String,
-    /// Actions (`f64`, `num_envs × 2`; zeros for envs that need a reset).
+    /// Actions (`f64`, `num_envs × action_dim`; zeros for envs that need a reset).
     pub actions: ByteBuf,
 }
 

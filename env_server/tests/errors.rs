@@ -239,7 +239,8 @@ fn bad_server_options_are_refused_by_name() {
         .args(["serve", "--listen", "tls/127.0.0.1:1", "--namespace", "badopts"])
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(1));
+    // A bad option is a usage error (status 2), as a bad --lease-secs.
+    assert_eq!(out.status.code(), Some(2));
     let msg = String::from_utf8_lossy(&out.stderr);
     assert!(msg.contains("tls-cert"), "{msg}");
 }

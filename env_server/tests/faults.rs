@@ -205,3 +205,37 @@ fn step_batch_carries_the_partial_results_of_a_failing_batch() {
     assert_eq!(pa[..d], vec![0.0; d][..]);
     assert_eq!(a.step(&[0.2; 4]).unwrap().was_reset, vec![true, false]);
 }
+
+#[test]
+fn a_remote_vector_step_failing_on_one_server_gives_global_indices_and_every_servers_rows() {
+    use env_server::client::RemoteVector;
+    let a = ServerProc::start(&[]);
+    let b = ServerProc::start_in(Some(&a.namespace), &[]);
+    let conns = [a.connect(), b.connect()];
+    let opts = MakeOptions { overrides: Some(cheap(10.0, 40.0, 8)), num_envs: 5, ..Default::default() };
+    let (mut faulty, mut reference) =
+        (RemoteVector::make(&conns, &opts).unwrap(), RemoteVector::make(&conns, &opts).unwrap());
+    let d = faulty.obs_dim();
+    faulty.reset(Some(3)).unwrap();
+    reference.reset(Some(3)).unwrap();
+    // Envs 0..3 on a, 3..5 on b: env 1 of b's batch is env 4 of the vector.
+    let (start, part) = faulty.parts().nth(1).map(|(s, p)| (s, p.env_id())).unwrap();
+    assert_eq!(start, 3);
+    let _: p::CloseReply =
+        conns[1].call("__fault", &serde_json::json!({"v": 1, "env_id": part, "env": 1, "step": 1})).unwrap();
+    let actions: Vec<f64> = (0..5).flat_map(|i| common::action(i, 0)).collect();
+    let (k, cause, got) = partial(faulty.step(&actions, true).unwrap_err());
+    let want = reference.step(&actions, true).unwrap();
+    assert_eq!(k, ErrorKind::Numerical, "{cause}");
+    assert!(cause.contains(&format!("`{}`", b.id)) && cause.contains("[4]"), "{cause}");
+    assert_eq!(got.failed.iter().map(|f| f.env).collect::<Vec<_>>(), vec![4]);
+    // Server a's envs (no failure) and b's env 3 stepped as without the fault.
+    for i in 0..4 {
+        assert_eq!(row(&got.output, d, i), row(&want, d, i), "env {i}");
+    }
+    assert!(got.output.obs[4 * d..].iter().all(|&x| x == 0.0) && got.output.rewards[4] == 0.0);
+    assert_eq!(got.output.infos.as_ref().map(Vec::len), Some(5));
+    // Env 4 resets itself on the next step (NEXT_STEP); the vector goes on.
+    let next = faulty.step(&actions, false).unwrap();
+    assert_eq!(next.was_reset, vec![false, false, false, false, true]);
+}

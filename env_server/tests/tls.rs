@@ -258,9 +258,9 @@ fn servers_behind_a_tls_router_with_client_certificates() {
             "--tls-client-auth".into(),
         ]
     };
-    // The router (env_server in router mode; it hosts no envs of this deployment's clients
-    // here, --max-envs 1), listening on TLS with client auth.
-    let router_args: Vec<String> = vec!["--mode".into(), "router".into(), "--max-envs".into(), "1".into()]
+    // The router (env_server --mode router --max-envs 0: a bare Zenoh router hosting no
+    // envs), listening on TLS with client auth.
+    let router_args: Vec<String> = vec!["--mode".into(), "router".into(), "--max-envs".into(), "0".into()]
         .into_iter()
         .chain(tls_args(&rt_cert, &rt_key))
         .collect();

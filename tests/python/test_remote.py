@@ -151,9 +151,9 @@ def test_sigterm_stops_the_server_cleanly_and_the_client_sees_it_gone():
         s.proc.send_signal(signal.SIGTERM)
         assert s.proc.wait(timeout=10) == 0
         deadline = time.monotonic() + 2.0
-        while not env._lost and time.monotonic() < deadline:
+        while not env.parts[0].lost and time.monotonic() < deadline:
             time.sleep(0.005)
-        assert env._lost, "the server's liveliness token did not vanish"
+        assert env.parts[0].lost, "the server's liveliness token did not vanish"
         assert time.monotonic() - t0 < 3.0
         with pytest.raises(vortex_gym.ServerError, match="gone"):
             env.step([[0.0, 0.0]])
@@ -161,3 +161,25 @@ def test_sigterm_stops_the_server_cleanly_and_the_client_sees_it_gone():
     finally:
         if s.proc.poll() is None:
             s.stop()
+
+
+def test_remote_turn_option_has_three_action_components(server):
+    """`action.turn = "agent"`: the spec's action_dim is 3, steps equal the in-process env
+    and the server's planner returns 3 components (the paper's sign, +1)."""
+    n = 2
+    env = remote(server, n, action={"turn": "agent"})
+    local = vortex_gym.VortexVectorEnv(n, action={"turn": "agent"}, **CHEAP)
+    try:
+        assert env.spec_reply["action_dim"] == 3 and env.single_action_space.shape == (3,)
+        (o1, _), (o2, _) = env.reset(seed=2), local.reset(seed=2)
+        np.testing.assert_array_equal(o1, o2)
+        plan = env.plan("planner")
+        assert plan.shape == (n, 3) and np.all(plan[:, 2] == 1.0)
+        a = np.array([[0.0, -0.5, -1.0], [0.3, 0.2, 1.0]])
+        for x, y in zip(env.step(a)[:4], local.step(a)[:4]):
+            np.testing.assert_array_equal(x, y)
+        with pytest.raises(vortex_gym.ActionError):
+            env.step(np.zeros((n, 2)))
+    finally:
+        env.close()
+        local.close()

@@ -90,3 +90,35 @@ def test_tls_argument_is_checked(pki, tmp_path):
         RemoteVectorEnv(1, connect="tls/127.0.0.1:1", tls={"root_ca": pki["ca"], "cert": pki["client"][0]})
     with pytest.raises(vortex_gym.ConfigError, match="no such file"):
         RemoteVectorEnv(1, connect="tls/127.0.0.1:1", tls={"root_ca": tmp_path / "nope.pem"})
+
+
+def test_tls_applies_to_every_endpoint(pki):
+    """Envs over two TLS servers (client auth required by both): the `tls` files go to the
+    session of each endpoint; the rollout equals the in-process one."""
+    cert, key = pki["server"]
+    opts = ("--tls-root-ca", str(pki["ca"]), "--tls-cert", str(cert), "--tls-key", str(key), "--tls-client-auth")
+    a = Server(*opts, id="tls-a", scheme="tls")
+    try:
+        b = Server(*opts, namespace=a.namespace, id="tls-b", scheme="tls")
+    except BaseException:
+        a.stop()
+        raise
+    try:
+        good = {"root_ca": pki["ca"], "cert": pki["client"][0], "key": pki["client"][1]}
+        env = RemoteVectorEnv(3, endpoints=[a.endpoint, b.endpoint], namespace=a.namespace, timeout=5.0, tls=good, **CHEAP)
+        local = vortex_gym.VortexVectorEnv(3, **CHEAP)
+        try:
+            assert env.server_ids == ["tls-a", "tls-b"]
+            np.testing.assert_array_equal(env.reset(seed=5)[0], local.reset(seed=5)[0])
+            a_ = np.array([[0.1, -0.2], [0.3, 0.4], [-0.6, 0.0]])
+            for x, y in zip(env.step(a_)[:4], local.step(a_)[:4]):
+                np.testing.assert_array_equal(x, y)
+        finally:
+            env.close()
+            local.close()
+        # Without a client certificate the second endpoint refuses as well.
+        with pytest.raises(vortex_gym.ServerError, match="cannot connect"):
+            RemoteVectorEnv(1, endpoints=[b.endpoint], namespace=a.namespace, timeout=5.0, tls={"root_ca": pki["ca"]}, **CHEAP)
+    finally:
+        a.stop()
+        b.stop()

@@ -75,6 +75,17 @@ impl TruthConfig {
         TruthConfig::RandomRankine { r_max: [10.0, 80.0], v_max: [0.1, 0.8], mu: [0.2, 1.0] }
     }
 
+    /// The `adaptive` scenario's box: `r_max ∈ [10, 80]` as [`TruthConfig::hard`] (the
+    /// best centre distance moves with `r_max`, and the start at distance 45 is inside the
+    /// core for about half of the box, outside for the other half), `v_max ∈ [0.3, 0.8]`:
+    /// a vortex that stands out of the noise (`v_max ≥ 3σ` at the core edge with σ = 0.1),
+    /// so the outcome is decided by where the vehicles sample, not by a weak signal (in
+    /// `hard`, with `v_max` down to 0.1 and σ = 0.3, 70 % of the per-seed variance of the
+    /// best fixed formation is left when the truth is held); `μ ∈ [0.2, 1]` as `random`.
+    pub fn adaptive() -> Self {
+        TruthConfig::RandomRankine { r_max: [10.0, 80.0], v_max: [0.3, 0.8], mu: [0.2, 1.0] }
+    }
+
     /// The flow model of the truth (its family).
     pub fn model(&self) -> AnyFlow {
         match self {
@@ -109,7 +120,35 @@ impl TruthConfig {
     }
 }
 
-/// Bounds of the physical formation an action maps to.
+/// Who picks the turning direction, the sign of `ω₀` (the mapping:
+/// [`action`](super::action)).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum TurnChoice {
+    /// The action is `(ρ, R)`; every formation turns `control.direction` (default: the
+    /// paper's actions are formations `χ = (ρ, R)` of one turning direction).
+    #[default]
+    Fixed,
+    /// The action is `(ρ, R, turn)`: the sign of `turn` is the sign of `ω₀` (`≥ 0`:
+    /// counter-clockwise, `< 0`: clockwise), chosen at every decision; `control.direction`
+    /// is then only the direction before the first decision (and the one the planner
+    /// plans with).
+    Agent,
+}
+
+impl TurnChoice {
+    /// `"fixed"` or `"agent"`, as in the config.
+    pub fn name(self) -> &'static str {
+        match self {
+            TurnChoice::Fixed => "fixed",
+            TurnChoice::Agent => "agent",
+        }
+    }
+}
+
+/// The action's meaning: bounds of the physical formation an action maps to, and whether
+/// the action also picks the turning direction.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ActionBounds {
@@ -118,11 +157,26 @@ pub struct ActionBounds {
     /// `[R_min, R_max]`: circle radius `|ω₀|⁻¹` (length; default `[5, 40]`: tighter circles
     /// need turn rates beyond the vehicles' in the outer flow, wider ones leave the vortex).
     pub radius: [f64; 2],
+    /// Who picks the sign of `ω₀`: `"fixed"` (default: `control.direction`, the action is
+    /// `(ρ, R)`, as before this option existed) or `"agent"` (a third action component whose
+    /// sign is the sign of `ω₀`: the turning direction moves the optimum, Fig. 3 notes).
+    pub turn: TurnChoice,
 }
 
 impl Default for ActionBounds {
     fn default() -> Self {
-        Self { rho: [0.0, 80.0], radius: [5.0, 40.0] }
+        Self { rho: [0.0, 80.0], radius: [5.0, 40.0], turn: TurnChoice::Fixed }
+    }
+}
+
+impl ActionBounds {
+    /// Number of action components: 2 with [`TurnChoice::Fixed`], 3 with
+    /// [`TurnChoice::Agent`].
+    pub fn dim(&self) -> usize {
+        match self.turn {
+            TurnChoice::Fixed => 2,
+            TurnChoice::Agent => 3,
+        }
     }
 }
 
@@ -226,18 +280,39 @@ impl EnvConfig {
             filter: FilterConfig { sigma: [0.3, 0.3], ..FilterConfig::default() },
             truth: TruthConfig::hard(),
             start: StartConfig::Cluster { centre: [0.0, 100.0], spread: 10.0 },
-            action: ActionBounds { rho: [0.0, 80.0], radius: [5.0, 10.0] },
+            action: ActionBounds { rho: [0.0, 80.0], radius: [5.0, 10.0], ..ActionBounds::default() },
             ..Self::paper()
         }
     }
 
-    /// A named scenario: `"paper"`, `"random"` or `"hard"`.
+    /// The `adaptive` scenario, where the best fixed formation depends on the truth (the
+    /// study `examples/scenario_study.rs` measures it; README "Scenario study"). As
+    /// [`EnvConfig::hard`] (N = 3, `R ∈ [5, 10]`, `ρ ∈ [0, 80]`, `T_opt = 50`,
+    /// `T_final = 400`, so a policy of one acts in the other) except:
+    ///
+    /// | knob | value | reason |
+    /// |---|---|---|
+    /// | `start` | cluster of radius 5 about `(0, 45)` | vehicles launched from a fixed site (a ship, a mooring) that the vortex, of unknown size, may or may not cover: at distance 40–50 the start is inside the core when `r_max > 50` and outside when `r_max < 40`. To see both the core and the outer flow (all of `Ω`, PAPER_NOTES "gramian") the vehicles must cross `r_max`: inward when it is small, outward when it is large, so no single `ρ` is right for every truth. With the paper's start outside every core, the way in crosses `r_max` for any `ρ` below it and a small `ρ` is safe for every truth |
+    /// | truth | [`TruthConfig::adaptive`]: `r_max ∈ [10, 80]`, `v_max ∈ [0.3, 0.8]`, `μ ∈ [0.2, 1]` | the `r_max` range of `hard` (from 4 to 16 circle radii `R = 5`, on both sides of the start); strong enough vortices that the signal, not the noise, decides |
+    /// | `filter.sigma` | `[0.1, 0.1]` (the paper's default) | with `hard`'s σ = 0.3 the well-placed formations converge slowly and the mission-mean error is dominated by the first decisions, common to every formation |
+    /// | `n_vehicles`, `action` | 3, `ρ ∈ [0, 80]`, `R ∈ [5, 10]` (as `hard`) | `R ≤ 10`: a circle spans at most 20 in radius, so it cannot reach both a small and a large core; `ρ ∈ [0, 80]` is the paper's sweep and covers the box (`ρ + R ≥ r_max` for every truth), nothing beyond |
+    pub fn adaptive() -> Self {
+        Self {
+            filter: FilterConfig { sigma: [0.1, 0.1], ..FilterConfig::default() },
+            truth: TruthConfig::adaptive(),
+            start: StartConfig::Cluster { centre: [0.0, 45.0], spread: 5.0 },
+            ..Self::hard()
+        }
+    }
+
+    /// A named scenario: `"paper"`, `"random"`, `"hard"` or `"adaptive"`.
     pub fn named(name: &str) -> Result<Self> {
         match name {
             "paper" => Ok(Self::paper()),
             "random" => Ok(Self::random()),
             "hard" => Ok(Self::hard()),
-            other => Err(Error::config("scenario", other, "`paper`, `random` or `hard`")),
+            "adaptive" => Ok(Self::adaptive()),
+            other => Err(Error::config("scenario", other, "`paper`, `random`, `hard` or `adaptive`")),
         }
     }
 
@@ -251,9 +326,20 @@ impl EnvConfig {
         (self.t_final / self.t_opt).round() as usize
     }
 
-    /// Length of the observation vector, `13 + 4N` ([`ObsLayout`]).
+    /// Length of the observation vector, `11 + 4N + d` with `d` the action dimension
+    /// (`13 + 4N` by default; [`ObsLayout`]).
     pub fn obs_dim(&self) -> usize {
-        ObsLayout::new(self.n_vehicles).dim()
+        self.layout().dim()
+    }
+
+    /// The observation layout of this config.
+    pub fn layout(&self) -> ObsLayout {
+        ObsLayout::with_action_dim(self.n_vehicles, self.action.dim())
+    }
+
+    /// Number of action components ([`ActionBounds::dim`]).
+    pub fn action_dim(&self) -> usize {
+        self.action.dim()
     }
 
     /// Whether a step computes `info.xi_true`: asked for, or needed by the reward.
