@@ -5,8 +5,11 @@
 //! `--mode router --max-envs 0` runs a plain Zenoh router that hosts no envs: servers
 //! (`--connect` to it) and clients meet there (see the README's "Envs on several servers").
 
-use crate::server::{Server, ServerOptions, zenoh_config};
+use crate::server::{
+    DEFAULT_MAX_REQUEST_BYTES, Server, ServerError, ServerOptions, TlsOptions, zenoh_config,
+};
 use clap::Parser;
+use std::path::PathBuf;
 use std::time::Duration;
 use zenoh::Wait;
 
@@ -41,6 +44,26 @@ pub struct ServeArgs {
     /// Enable Zenoh multicast scouting (off by default).
     #[arg(long)]
     pub multicast: bool,
+    /// Largest request payload served, in bytes (1 KiB to 1 GiB); a larger request gets a
+    /// `capacity` error reply naming both sizes.
+    #[arg(long, default_value_t = DEFAULT_MAX_REQUEST_BYTES)]
+    pub max_request_bytes: usize,
+    /// TLS: the CA certificate (PEM) that signed the certificates of the other side
+    /// (Zenoh `transport/link/tls/root_ca_certificate`).
+    #[arg(long, value_name = "PEM")]
+    pub tls_root_ca: Option<PathBuf>,
+    /// TLS: this server's certificate (PEM), with the host name or IP clients dial as a
+    /// subject alternative name (`listen_certificate`, and `connect_certificate` towards
+    /// a router). Needed for `tls/` endpoints.
+    #[arg(long, value_name = "PEM")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS: the private key of --tls-cert (PEM; `listen_private_key`, `connect_private_key`).
+    #[arg(long, value_name = "PEM")]
+    pub tls_key: Option<PathBuf>,
+    /// TLS: refuse clients without a certificate signed by --tls-root-ca (mutual TLS,
+    /// `enable_mtls`; towards a router it presents --tls-cert).
+    #[arg(long)]
+    pub tls_client_auth: bool,
 }
 
 impl ServeArgs {
@@ -50,6 +73,16 @@ impl ServeArgs {
             vec![crate::protocol::DEFAULT_LISTEN.to_string()]
         } else {
             self.listen.clone()
+        }
+    }
+
+    /// The TLS files given (`--tls-*`).
+    fn tls(&self) -> TlsOptions {
+        TlsOptions {
+            root_ca: self.tls_root_ca.clone(),
+            cert: self.tls_cert.clone(),
+            key: self.tls_key.clone(),
+            client_auth: self.tls_client_auth,
         }
     }
 
@@ -79,6 +112,8 @@ impl ServeArgs {
             idle_lease: (self.lease_secs > 0.0).then(|| Duration::from_secs_f64(self.lease_secs)),
             workers: self.workers,
             multicast: self.multicast,
+            tls: self.tls(),
+            max_request_bytes: self.max_request_bytes,
         })
     }
 }
@@ -97,7 +132,8 @@ impl Running {
     pub fn start(args: &ServeArgs) -> Result<Self, String> {
         if args.route_only() {
             let listen = args.listen();
-            let config = zenoh_config("router", &listen, &args.connect, args.multicast)?;
+            let mut config = zenoh_config("router", &listen, &args.connect, args.multicast)?;
+            args.tls().apply(&mut config, &listen).map_err(|e| ServerError::Option("tls", e).to_string())?;
             let session = zenoh::open(config).wait().map_err(|e| format!("zenoh: {e}"))?;
             tracing::info!(?listen, "routing (hosting no envs)");
             return Ok(Running::Router(session, listen));
@@ -124,12 +160,15 @@ impl Running {
         }
     }
 
-    /// Stops: withdraws the server's token and queryable (or closes the router's session).
-    pub fn stop(self) {
+    /// Stops: withdraws the server's token and queryable, lets the requests in hand finish
+    /// and frees every env (or closes the router's session); returns the number of envs freed
+    /// (0 for a router).
+    pub fn stop(self) -> usize {
         match self {
             Running::Server(s) => s.stop(),
             Running::Router(session, _) => {
                 let _ = session.close().wait();
+                0
             }
         }
     }
@@ -176,6 +215,47 @@ mod tests {
         assert!(c.options().unwrap().listen.is_empty(), "a client listens nowhere by default");
         assert!(parse(["serve", "--mode", "router", "--max-envs", "0"]).unwrap().route_only());
         assert!(!parse(["serve", "--mode", "peer", "--max-envs", "0"]).unwrap().route_only());
+    }
+
+    #[test]
+    fn tls_and_request_cap_options() {
+        let a = parse(["serve"]).unwrap();
+        let o = a.options().unwrap();
+        assert_eq!((o.tls, o.max_request_bytes), (TlsOptions::default(), DEFAULT_MAX_REQUEST_BYTES));
+        let a = parse([
+            "serve",
+            "--listen",
+            "tls/127.0.0.1:7448",
+            "--tls-root-ca",
+            "ca.pem",
+            "--tls-cert",
+            "server.pem",
+            "--tls-key",
+            "server.key",
+            "--tls-client-auth",
+            "--max-request-bytes",
+            "65536",
+        ])
+        .unwrap();
+        let o = a.options().unwrap();
+        assert_eq!(
+            o.tls,
+            TlsOptions {
+                root_ca: Some("ca.pem".into()),
+                cert: Some("server.pem".into()),
+                key: Some("server.key".into()),
+                client_auth: true,
+            }
+        );
+        assert_eq!(o.max_request_bytes, 65536);
+        // The route-only router takes the TLS files too: a missing one is named.
+        let r =
+            parse(["serve", "--mode", "router", "--max-envs", "0", "--tls-root-ca", "/nonexistent/ca.pem"])
+                .unwrap();
+        let e = Running::start(&r).unwrap_err();
+        assert!(e.starts_with("invalid") && e.contains("tls-root-ca") && e.contains("no such file"), "{e}");
+        let e = parse(["serve", "--max-request-bytes", "lots"]).unwrap_err().to_string();
+        assert!(e.contains("--max-request-bytes"), "{e}");
     }
 
     #[test]

@@ -11,6 +11,7 @@
 //! process dies or the link is lost).
 
 use crate::protocol::{self as p, ErrorKind};
+use crate::server::TlsOptions;
 use env_core::batch::AutoReset;
 use env_core::env::StepInfo;
 use serde::Serialize;
@@ -38,6 +39,20 @@ pub enum ClientError {
         cause: String,
         /// What to do about it.
         remedy: String,
+        /// A `step` that failed for some envs only: which failed, and the others' results.
+        partial: Option<Box<PartialStep>>,
+    },
+    /// The session could not be opened: no link to any endpoint (nothing listens there,
+    /// or a TLS handshake was refused).
+    #[error(
+        "cannot connect to {endpoints:?}: {cause} (is the server running there? a `tls/` endpoint \
+         needs the server's CA (`root_ca`) and, if it requires client auth, a certificate that CA signed)"
+    )]
+    Connect {
+        /// The endpoints tried.
+        endpoints: Vec<String>,
+        /// Zenoh's error.
+        cause: String,
     },
     /// No reply within the timeout.
     #[error(
@@ -105,6 +120,9 @@ pub struct ClientOptions {
     pub server_id: Option<String>,
     /// Deadline of each request.
     pub timeout: Duration,
+    /// TLS files for `tls/` endpoints: `root_ca` (the server's CA) and, for a server that
+    /// requires client auth, `cert` and `key` (`client_auth` is implied by `cert`).
+    pub tls: TlsOptions,
 }
 
 impl Default for ClientOptions {
@@ -115,6 +133,7 @@ impl Default for ClientOptions {
             namespace: p::DEFAULT_NAMESPACE.into(),
             server_id: None,
             timeout: Duration::from_secs(10),
+            tls: TlsOptions::default(),
         }
     }
 }
@@ -144,9 +163,14 @@ impl Connection {
     /// Opens a session, finds the server (by id, or the first alive in the namespace),
     /// declares this client's liveliness token and watches the server's.
     pub fn open(opts: &ClientOptions) -> Result<Arc<Self>> {
-        let config =
+        let mut config =
             crate::server::zenoh_config(&opts.mode, &[], &opts.connect, false).map_err(ClientError::Zenoh)?;
-        let session = zenoh::open(config).wait().map_err(zerr)?;
+        let tls =
+            TlsOptions { client_auth: opts.tls.client_auth || opts.tls.cert.is_some(), ..opts.tls.clone() };
+        tls.apply(&mut config, &[]).map_err(|e| ClientError::Zenoh(format!("tls: {e}")))?;
+        let session = zenoh::open(config)
+            .wait()
+            .map_err(|e| ClientError::Connect { endpoints: opts.connect.clone(), cause: e.to_string() })?;
         let ns = &opts.namespace;
         let pattern = p::alive_key(ns, opts.server_id.as_deref().unwrap_or("*"));
         let deadline = Instant::now() + opts.timeout;
@@ -291,7 +315,19 @@ pub fn decode_reply<T: DeserializeOwned>(op: &str, bytes: &[u8]) -> Result<T> {
         return Err(ClientError::Protocol(format!("`{op}` reply: v = {:?}, expected {}", env.v, p::VERSION)));
     }
     if let Some(e) = env.error {
-        return Err(ClientError::Remote { op: op.into(), kind: e.kind, cause: e.cause, remedy: e.remedy });
+        let partial = match (e.failed, e.partial) {
+            (Some(failed), Some(reply)) => {
+                Some(Box::new(PartialStep { failed, output: StepOutput::from_reply(*reply)? }))
+            }
+            _ => None,
+        };
+        return Err(ClientError::Remote {
+            op: op.into(),
+            kind: e.kind,
+            cause: e.cause,
+            remedy: e.remedy,
+            partial,
+        });
     }
     rmp_serde::from_slice(bytes).map_err(|e| ClientError::Protocol(format!("`{op}` reply: {e}")))
 }
@@ -352,6 +388,17 @@ impl StepOutput {
             final_infos: r.final_infos,
         })
     }
+}
+
+/// What a `step` that failed for some envs returned for the others (see
+/// [`ClientError::Remote`]): the failed envs need a reset (the next step does it under the
+/// autoreset modes); the rows of the others in `output` are their results.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PartialStep {
+    /// The envs that failed, ascending.
+    pub failed: Vec<p::EnvFailure>,
+    /// The whole batch's step output; rows of failed envs are zeros.
+    pub output: StepOutput,
 }
 
 /// A batch of envs on a server.
@@ -424,7 +471,7 @@ impl RemoteBatch {
         Ok((p::f32s("obs", &r.obs).map_err(ClientError::Protocol)?, r.infos))
     }
 
-    /// Steps every env (`actions`: `num_envs × 2`), with infos.
+    /// Steps every env (`actions`: `num_envs × action_dim`), with infos.
     pub fn step(&mut self, actions: &[f64]) -> Result<StepOutput> {
         self.step_opts(actions, true)
     }
@@ -441,7 +488,7 @@ impl RemoteBatch {
     }
 
     /// The actions of the policy `spec` (`planner`, `hysteresis:1`, `fixed:30,10`, ...) for
-    /// every env, computed on the server (`num_envs × 2`).
+    /// every env, computed on the server (`num_envs × action_dim`).
     pub fn plan(&mut self, policy: &str) -> Result<Vec<f64>> {
         let req = p::PlanRequest { v: p::VERSION, env_id: self.env_id(), policy: policy.into() };
         let r: p::PlanReply = self.conn.call("plan", &req)?;
@@ -468,6 +515,31 @@ impl Drop for RemoteBatch {
     }
 }
 
+/// The step outputs of consecutive blocks of envs joined in env order (an optional field
+/// stays only if every block has it).
+fn join_outputs(outs: Vec<StepOutput>) -> StepOutput {
+    fn join<T>(a: &mut Option<Vec<T>>, b: Option<Vec<T>>) {
+        match (a.as_mut(), b) {
+            (Some(a), Some(b)) => a.extend(b),
+            _ => *a = None,
+        }
+    }
+    let mut it = outs.into_iter();
+    let mut o = it.next().expect("at least one part");
+    for s in it {
+        o.obs.extend(s.obs);
+        o.rewards.extend(s.rewards);
+        o.terminated.extend(s.terminated);
+        o.truncated.extend(s.truncated);
+        o.was_reset.extend(s.was_reset);
+        join(&mut o.infos, s.infos);
+        join(&mut o.final_obs, s.final_obs);
+        join(&mut o.has_final, s.has_final);
+        join(&mut o.final_infos, s.final_infos);
+    }
+    o
+}
+
 /// `num_envs` envs spread over several servers: one [`RemoteBatch`] per connection, in
 /// contiguous blocks (the first `num_envs % servers` blocks one env larger), every request
 /// sent to all servers before any reply is awaited. Env `i` of the vector is seeded
@@ -481,6 +553,7 @@ pub struct RemoteVector {
     starts: Vec<usize>,
     num_envs: usize,
     obs_dim: usize,
+    action_dim: usize,
 }
 
 impl RemoteVector {
@@ -502,15 +575,16 @@ impl RemoteVector {
             starts.push(start);
             start += m;
         }
-        let obs_dim = parts[0].obs_dim();
-        if let Some(p) = parts.iter().find(|p| p.obs_dim() != obs_dim) {
+        let (obs_dim, action_dim) = (parts[0].obs_dim(), parts[0].spec().action_dim);
+        if let Some(p) = parts.iter().find(|p| (p.obs_dim(), p.spec().action_dim) != (obs_dim, action_dim)) {
             return Err(ClientError::Protocol(format!(
-                "server `{}` made envs with obs_dim {} != {obs_dim}: mixed server versions?",
+                "server `{}` made envs with obs_dim {}, action_dim {} != {obs_dim}, {action_dim}: mixed server versions?",
                 p.conn.server_id(),
-                p.obs_dim()
+                p.obs_dim(),
+                p.spec().action_dim
             )));
         }
-        Ok(Self { parts, starts, num_envs: n, obs_dim })
+        Ok(Self { parts, starts, num_envs: n, obs_dim, action_dim })
     }
 
     /// Envs in the vector.
@@ -520,6 +594,10 @@ impl RemoteVector {
     /// Observation length per env.
     pub fn obs_dim(&self) -> usize {
         self.obs_dim
+    }
+    /// Action components per env (the spec's: 2, or 3 with `action.turn = "agent"`).
+    pub fn action_dim(&self) -> usize {
+        self.action_dim
     }
     /// The batches, in env order, with the index of each one's first env.
     pub fn parts(&self) -> impl Iterator<Item = (usize, &RemoteBatch)> {
@@ -534,6 +612,12 @@ impl RemoteVector {
     /// in part order. Transport failures become [`ClientError::Lost`] (the first failing
     /// part's, after every reply arrived or timed out).
     fn call_all<T: DeserializeOwned>(&self, op: &str, requests: Vec<Vec<u8>>) -> Result<Vec<T>> {
+        self.call_each(op, requests).into_iter().collect()
+    }
+
+    /// [`RemoteVector::call_all`] with every part's own result (transport failures as
+    /// [`ClientError::Lost`]).
+    fn call_each<T: DeserializeOwned>(&self, op: &str, requests: Vec<Vec<u8>>) -> Vec<Result<T>> {
         let lost = |j: usize, cause: ClientError| match cause {
             ClientError::Remote { .. } | ClientError::Protocol(_) => cause,
             c => ClientError::Lost {
@@ -544,20 +628,15 @@ impl RemoteVector {
         };
         let pending: Vec<Result<Pending<'_>>> =
             self.parts.iter().zip(requests).map(|(b, r)| b.conn.send(op, r, b.conn.timeout)).collect();
-        let mut out = Vec::with_capacity(pending.len());
-        let mut first_err = None;
-        for (j, p) in pending.into_iter().enumerate() {
-            match p.and_then(Pending::recv).and_then(|bytes| decode_reply::<T>(op, &bytes)) {
-                Ok(v) => out.push(v),
-                Err(e) => {
-                    first_err.get_or_insert(lost(j, e));
-                }
-            }
-        }
-        match first_err {
-            Some(e) => Err(e),
-            None => Ok(out),
-        }
+        pending
+            .into_iter()
+            .enumerate()
+            .map(|(j, p)| {
+                p.and_then(Pending::recv)
+                    .and_then(|bytes| decode_reply::<T>(op, &bytes))
+                    .map_err(|e| lost(j, e))
+            })
+            .collect()
     }
 
     /// Resets every env (env `i` seeded `seed + i`); the observations.
@@ -581,21 +660,23 @@ impl RemoteVector {
         Ok(obs)
     }
 
-    /// Steps every env (`actions`: `num_envs × 2`); `infos`: whether the replies carry them.
-    /// The outputs of the parts joined in env order.
+    /// Steps every env (`actions`: `num_envs × action_dim`); `infos`: whether the replies
+    /// carry them. The outputs of the parts joined in env order.
     pub fn step(&mut self, actions: &[f64], infos: bool) -> Result<StepOutput> {
-        if actions.len() != 2 * self.num_envs {
+        let ad = self.action_dim;
+        if actions.len() != ad * self.num_envs {
             return Err(ClientError::InvalidAction(format!(
-                "invalid `actions`: {} components: allowed num_envs × 2 = {}",
+                "invalid `actions`: {} components: allowed num_envs × action_dim = {} × {ad} = {}",
                 actions.len(),
-                2 * self.num_envs
+                self.num_envs,
+                ad * self.num_envs
             )));
         }
         if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
             return Err(ClientError::InvalidAction(format!(
                 "invalid action of env {}: component {} = {}: allowed a finite number; no env stepped",
-                k / 2,
-                k % 2,
+                k / ad,
+                k % ad,
                 actions[k]
             )));
         }
@@ -605,37 +686,55 @@ impl RemoteVector {
                 p::encode(&p::StepRequest {
                     v: Some(p::VERSION),
                     env_id: self.parts[j].env_id(),
-                    actions: p::f64_bytes(&actions[2 * r.start..2 * r.end]),
+                    actions: p::f64_bytes(&actions[ad * r.start..ad * r.end]),
                     infos: Some(infos),
                 })
             })
             .collect();
-        let replies: Vec<p::StepReply> = self.call_all("step", requests)?;
-        let mut out: Option<StepOutput> = None;
-        for r in replies {
-            let s = StepOutput::from_reply(r)?;
-            match &mut out {
-                None => out = Some(s),
-                Some(o) => {
-                    o.obs.extend(s.obs);
-                    o.rewards.extend(s.rewards);
-                    o.terminated.extend(s.terminated);
-                    o.truncated.extend(s.truncated);
-                    o.was_reset.extend(s.was_reset);
-                    fn join<T>(a: &mut Option<Vec<T>>, b: Option<Vec<T>>) {
-                        match (a.as_mut(), b) {
-                            (Some(a), Some(b)) => a.extend(b),
-                            _ => *a = None,
-                        }
-                    }
-                    join(&mut o.infos, s.infos);
-                    join(&mut o.final_obs, s.final_obs);
-                    join(&mut o.has_final, s.has_final);
-                    join(&mut o.final_infos, s.final_infos);
+        let results: Vec<Result<p::StepReply>> = self.call_each("step", requests);
+        // An error that is not a partly failed step (a lost server, a refused step) wins.
+        if results.iter().any(|r| !matches!(r, Ok(_) | Err(ClientError::Remote { partial: Some(_), .. }))) {
+            return Err(results
+                .into_iter()
+                .find_map(|r| r.err().filter(|e| !matches!(e, ClientError::Remote { partial: Some(_), .. })))
+                .expect("an error"));
+        }
+        let (mut outs, mut failed, mut first) = (Vec::with_capacity(self.parts.len()), Vec::new(), None);
+        for (j, r) in results.into_iter().enumerate() {
+            match r {
+                Ok(reply) => outs.push(StepOutput::from_reply(reply)?),
+                Err(ClientError::Remote { op, kind, cause, remedy, partial: Some(ps) }) => {
+                    let start = self.starts[j];
+                    failed.extend(ps.failed.into_iter().map(|f| p::EnvFailure { env: start + f.env, ..f }));
+                    outs.push(ps.output);
+                    let server = self.parts[j].conn.server_id().to_string();
+                    first.get_or_insert((op, kind, cause, remedy, server, start));
                 }
+                Err(e) => return Err(e),
             }
         }
-        Ok(out.expect("at least one part"))
+        let joined = join_outputs(outs);
+        match first {
+            None => Ok(joined),
+            Some((op, kind, cause, remedy, server, start)) => {
+                let global: Vec<usize> = failed.iter().map(|f| f.env).collect();
+                let cause = if self.parts.len() == 1 {
+                    cause
+                } else {
+                    format!(
+                        "{cause} [on server `{server}`: its env i is env {start}+i here; envs that failed, over \
+                         all servers: {global:?}]"
+                    )
+                };
+                Err(ClientError::Remote {
+                    op,
+                    kind,
+                    cause,
+                    remedy,
+                    partial: Some(Box::new(PartialStep { failed, output: joined })),
+                })
+            }
+        }
     }
 
     /// The actions of the policy `spec` for every env, computed on the servers at once.
@@ -646,7 +745,7 @@ impl RemoteVector {
             .map(|b| p::encode(&p::PlanRequest { v: p::VERSION, env_id: b.env_id(), policy: policy.into() }))
             .collect();
         let replies: Vec<p::PlanReply> = self.call_all("plan", requests)?;
-        let mut out = Vec::with_capacity(2 * self.num_envs);
+        let mut out = Vec::with_capacity(self.action_dim * self.num_envs);
         for r in replies {
             out.extend(p::f64s("actions", &r.actions).map_err(ClientError::Protocol)?);
         }

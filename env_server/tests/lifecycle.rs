@@ -157,3 +157,66 @@ fn step_batch_steps_several_batches_and_reports_errors_per_item() {
     let again = y.step(&[0.1; 4]).unwrap();
     assert_eq!(again.obs, p::f32s("obs", &first.obs).unwrap(), "x and y are seeded alike");
 }
+
+#[cfg(unix)]
+#[test]
+fn sigterm_and_sigint_stop_the_server_cleanly_and_clients_see_it_gone() {
+    for sig in ["TERM", "INT"] {
+        let mut server = ServerProc::start(&[]);
+        let timeout = Duration::from_secs(5);
+        let conn = Connection::open(&server.options(timeout)).unwrap();
+        let mut b = RemoteBatch::make(
+            &conn,
+            &MakeOptions { overrides: Some(cheap(10.0, 30.0, 8)), num_envs: 2, ..Default::default() },
+        )
+        .unwrap();
+        b.reset(Some(0)).unwrap();
+        b.step(&[0.0; 4]).unwrap();
+        let t0 = Instant::now();
+        server.signal(sig);
+        // The token is withdrawn first: the client knows before the process exits.
+        while !conn.server_lost() && t0.elapsed() < Duration::from_secs(2) {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let lost = t0.elapsed();
+        assert!(conn.server_lost(), "SIG{sig}: the client did not see the server's token vanish within 2 s");
+        let status = server.wait_exit(Duration::from_secs(10)).expect("the server exits within 10 s");
+        eprintln!(
+            "SIG{sig}: the client saw the server gone after {lost:?}, it exited after {:?}",
+            t0.elapsed()
+        );
+        assert_eq!(status.code(), Some(0), "SIG{sig}: {status:?}");
+        let t1 = Instant::now();
+        let err = b.step(&[0.0; 4]).unwrap_err();
+        assert!(matches!(err, ClientError::ServerLost { .. }), "{err}");
+        assert!(t1.elapsed() < Duration::from_millis(100));
+        std::mem::forget(b);
+    }
+}
+
+#[cfg(unix)]
+#[test]
+fn a_request_in_flight_at_sigterm_still_gets_its_reply() {
+    let mut server = ServerProc::start(&[]);
+    let conn = Connection::open(&server.options(Duration::from_secs(60))).unwrap();
+    // The paper config: the planner sweeps 41 formations per env (hundreds of ms each).
+    let mut b =
+        RemoteBatch::make(&conn, &MakeOptions { num_envs: 2, threads: Some(1), ..Default::default() })
+            .unwrap();
+    b.reset(Some(0)).unwrap();
+    let t0 = Instant::now();
+    let worker = std::thread::spawn(move || {
+        let r = b.plan("planner");
+        std::mem::forget(b);
+        (r, t0.elapsed())
+    });
+    std::thread::sleep(Duration::from_millis(50));
+    server.signal("TERM");
+    let signalled = t0.elapsed();
+    let (r, took) = worker.join().unwrap();
+    assert!(took > signalled, "the plan ended before the signal ({took:?}): nothing was in flight");
+    let actions = r.expect("the request in flight when SIGTERM arrived is answered");
+    assert_eq!(actions.len(), 4);
+    assert!(actions.iter().all(|a| a.abs() <= 1.0), "{actions:?}");
+    assert_eq!(server.wait_exit(Duration::from_secs(30)).and_then(|s| s.code()), Some(0));
+}

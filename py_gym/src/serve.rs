@@ -15,7 +15,8 @@ const SIGNAL_POLL: Duration = Duration::from_millis(50);
 /// or, with `stop_after`, for that many seconds; then stops the server and returns (or
 /// re-raises the exception). `argv`: the options of `env_server serve` (`--listen`,
 /// `--connect`, `--mode`, `--namespace`, `--id`, `--max-envs`, `--lease-secs`,
-/// `--workers`, `--multicast`). Prints the ready line to stdout once it serves.
+/// `--workers`, `--multicast`, `--max-request-bytes`, `--tls-root-ca`, `--tls-cert`,
+/// `--tls-key`, `--tls-client-auth`). Prints the ready line to stdout once it serves.
 #[pyfunction]
 #[pyo3(signature = (argv, stop_after = None))]
 pub fn serve(py: Python<'_>, argv: Vec<String>, stop_after: Option<f64>) -> PyResult<()> {

@@ -39,7 +39,8 @@ class Server:
     ``listen``: False for a server that only connects (``--mode client --connect ...``);
     ``command``: the program (default the env_server binary; e.g. ``[python, -m,
     vortex_gym.serve]``); ``env``: more environment variables; ``extra``: more options
-    (``--mode router --max-envs 0``...).
+    (``--mode router --max-envs 0``, ``--tls-*``...); ``scheme``: the Zenoh scheme of its
+    listen endpoint (``tcp``, or ``tls`` with the ``--tls-*`` options in ``extra``).
     """
 
     def __init__(
@@ -50,13 +51,14 @@ class Server:
         listen: bool = True,
         command: list[str] | None = None,
         env: dict[str, str] | None = None,
+        scheme: str = "tcp",
     ):
         if command is None and not BINARY.exists():
             pytest.fail(f"{BINARY} missing: build it with `cargo build --release -p env_server`")
         self.namespace = namespace or f"py{os.getpid()}x{free_port()}"
         self.id = id
         for _ in range(4):
-            self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+            self.endpoint = f"{scheme}/127.0.0.1:{free_port()}"
             args = ["serve", "--namespace", self.namespace, "--id", self.id]
             if listen:
                 args += ["--listen", self.endpoint]

@@ -276,6 +276,71 @@ def test_serve_refuses_bad_options():
     assert p.returncode == 2 and "bridge" in p.stderr and "router" in p.stderr, p.stderr
 
 
+def test_serve_takes_the_tls_and_request_cap_options():
+    """`python -m vortex_gym.serve` parses the same options as env_server (cli::ServeArgs):
+    the TLS files and --max-request-bytes reach the server, whose refusals name them."""
+    p = subprocess.run([sys.executable, "-m", "vortex_gym.serve", "--help"], capture_output=True, text=True, timeout=30)
+    assert p.returncode == 0, p.stderr
+    for opt in ("--tls-root-ca", "--tls-cert", "--tls-key", "--tls-client-auth", "--max-request-bytes"):
+        assert opt in p.stdout, (opt, p.stdout)
+    listen = ["--listen", f"tcp/127.0.0.1:{free_port()}"]
+    cases = {
+        "tls-root-ca": ["--tls-root-ca", "/nonexistent/ca.pem"],
+        "max-request-bytes": ["--max-request-bytes", "10"],
+        "go together": ["--tls-cert", __file__],
+    }
+    for what, args in cases.items():
+        p = subprocess.run([sys.executable, "-m", "vortex_gym.serve", *listen, *args], capture_output=True, text=True, timeout=30)
+        assert p.returncode == 2 and what in p.stderr, (what, p.returncode, p.stderr)
+    # The route-only router applies the TLS options too.
+    router = ["--mode", "router", "--max-envs", "0", "--tls-root-ca", "/nonexistent/ca.pem"]
+    p = subprocess.run([sys.executable, "-m", "vortex_gym.serve", *listen, *router], capture_output=True, text=True, timeout=30)
+    assert p.returncode == 2 and "tls-root-ca" in p.stderr, p.stderr
+
+
+def test_a_step_failing_on_one_server_gives_global_indices_and_a_joined_partial(pair):
+    """Fault injection (servers built with `fault-injection`, as `make py-test` builds them):
+    5 envs over two servers (0..2 on a, 3..4 on b); env 1 of b's batch (env 4 of the vector)
+    fails mid-segment. NumericalError.failed_envs == [4]; `partial` holds every other env's
+    results (a's whole block included), equal to the in-process rollout."""
+    a, b = pair
+    env = RemoteVectorEnv(5, endpoints=[a.endpoint, b.endpoint], namespace=a.namespace, timeout=10.0, **CHEAP)
+    local = local_vec(5)
+    try:
+        assert [(p.start, p.stop) for p in env.parts] == [(0, 3), (3, 5)]
+        env.reset(seed=4)
+        local.reset(seed=4)
+        part = env.parts[1]
+        fault = {"v": 1, "env_id": part.env_id, "env": 1, "step": 1}
+        try:
+            reply = part.session.get(
+                f"vortex/{env.namespace}/{part.server_id}/__fault", payload=msgpack.packb(fault), timeout=5.0
+            )
+            out = msgpack.unpackb(next(iter(reply)).ok.payload.to_bytes())
+        except Exception as err:  # noqa: BLE001
+            pytest.skip(f"no fault-injection hook: {err}")
+        if "error" in out:
+            pytest.skip(f"the server has no fault-injection hook: {out['error']}")
+        actions = np.array([[0.2, 0.1], [0.0, -0.3], [-0.5, 0.5], [0.4, 0.4], [0.1, -0.1]])
+        with pytest.raises(vortex_gym.NumericalError, match=r"\[4\]") as info:
+            env.step(actions)
+        np.testing.assert_array_equal(info.value.failed_envs, [4])
+        obs, rewards, terminated, truncated, infos = info.value.partial
+        want = local.step(actions)
+        for i in range(4):
+            np.testing.assert_array_equal(obs[i], want[0][i])
+            assert (rewards[i], terminated[i], truncated[i]) == (want[1][i], want[2][i], want[3][i]), i
+        assert (obs[4] == 0).all() and rewards[4] == 0.0
+        assert obs.shape == (5, env.obs_dim) and infos and all(len(v) == 5 for v in infos.values())
+        # Env 4 resets itself on the next step (NEXT_STEP); the others go on as in-process.
+        obs, rewards, *_ = env.step(actions)
+        assert rewards[4] == 0.0
+        np.testing.assert_array_equal(obs[:4], local.step(actions)[0][:4])
+    finally:
+        env.close()
+        local.close()
+
+
 def test_unreachable_endpoint_and_bad_arguments(pair):
     a, _ = pair
     closed = f"tcp/127.0.0.1:{free_port()}"

@@ -22,7 +22,16 @@ a timeout (``timeout`` seconds): a server that does not answer, or is gone, rais
 :class:`vortex_gym.ServerError` naming the server and the envs it held (its ``lost``
 attribute maps server id -> env indices); the other servers keep their envs. Error replies
 raise the matching exception (``ConfigError``, ``ActionError``, ``EpisodeError``,
-``NumericalError``, else ``ServerError``).
+``NumericalError``, else ``ServerError``). A step that fails for some envs only raises
+``NumericalError`` with ``failed_envs`` (their indices in the whole vector, over every
+server; they reset on the next step, or need a masked reset under ``DISABLED``) and
+``partial`` (the step's five results joined over the servers, valid for the other envs: the
+servers where no env failed contribute their whole rows).
+
+TLS (``tls/HOST:PORT`` endpoints): ``tls={"root_ca": "ca.pem", "cert": "client.pem",
+"key": "client.key"}`` (``cert`` and ``key`` only for a server that requires client
+certificates) applies to the session of every endpoint; a refused handshake raises
+``ServerError`` at once.
 """
 
 from __future__ import annotations
@@ -42,7 +51,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from .envs import _plain, options_json
-from .exceptions import ActionError, ConfigError, EpisodeError, NumericalError, ServerError
+from .exceptions import ActionError, ConfigError, EpisodeError, NumericalError, ServerError, VortexGymError
 from .vector import _MODES, _mode_of, _with_masks, reset_arguments
 
 __all__ = ["RemoteVectorEnv", "PROTOCOL_VERSION", "discover"]
@@ -53,11 +62,26 @@ PROTOCOL_VERSION = 1
 _ERRORS = {"config": ConfigError, "action": ActionError, "episode": EpisodeError, "numerical": NumericalError}
 
 
-def _zenoh_config(connect: Sequence[str], mode: str = "client") -> zenoh.Config:
+_TLS_KEYS = {"root_ca": "root_ca_certificate", "cert": "connect_certificate", "key": "connect_private_key"}
+
+
+def _zenoh_config(connect: Sequence[str], mode: str = "client", tls: dict[str, Any] | None = None) -> zenoh.Config:
     conf = zenoh.Config()
-    conf.insert_json5("mode", f'"{mode}"')
+    conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    if tls is not None:
+        if not isinstance(tls, dict) or set(tls) - set(_TLS_KEYS):
+            raise ConfigError(f"invalid `tls` = {tls!r}: allowed a dict with keys {sorted(_TLS_KEYS)} (PEM file paths)")
+        if ("cert" in tls) != ("key" in tls):
+            raise ConfigError("invalid `tls`: `cert` and `key` go together (give both or neither)")
+        for name, key in _TLS_KEYS.items():
+            if name in tls:
+                path = Path(tls[name])
+                if not path.is_file():
+                    raise ConfigError(f"invalid `tls[{name!r}]` = {str(path)!r}: no such file (a PEM file)")
+                conf.insert_json5(f"transport/link/tls/{key}", json.dumps(str(path.resolve())))
+        conf.insert_json5("transport/link/tls/enable_mtls", "true" if "cert" in tls else "false")
     return conf
 
 
@@ -117,7 +141,8 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
     alive through the endpoints, at least one per endpoint); ``num_servers`` (wait, up to
     ``timeout``, until this many servers are alive: for servers behind a router);
     ``server_id`` (one server: ``server_ids=[server_id]``); ``timeout`` (seconds per
-    request); ``threads`` (each server's threads for its batch; None: its choice); any
+    request); ``threads`` (each server's threads for its batch; None: its choice); ``tls``
+    (PEM paths ``root_ca``, ``cert``, ``key``, for every endpoint; module docs); any
     ``EnvConfig`` field as a keyword argument (sent as overrides).
     """
 
@@ -137,6 +162,7 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         threads: int | None = None,
         config: str | Path | None = None,
         copy: bool = True,
+        tls: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
         mode = _mode_of(autoreset_mode)
@@ -162,6 +188,8 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         self.parts: list[_Part] = []
         self._sessions: list[zenoh.Session] = []
         self._tokens: list[Any] = []
+        self._tls = tls
+        _zenoh_config(self.endpoints, tls=tls)  # a bad `tls` is a ConfigError before any connection
         want = [server_id] if server_id is not None else (list(server_ids) if server_ids is not None else None)
         try:
             servers = self._connect(want, num_servers)
@@ -241,10 +269,17 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         each and the client id (lease token) of that session."""
         tag = uuid.uuid4().hex
         for k, endpoint in enumerate(self.endpoints):
+            conf = _zenoh_config([endpoint], tls=self._tls)
             try:
-                self._sessions.append(zenoh.open(_zenoh_config([endpoint])))
-            except Exception as err:  # zenoh.ZError: unreachable, or not an endpoint
-                raise ServerError(f"cannot connect to `{endpoint}` (endpoints[{k}]): {err}") from None
+                self._sessions.append(zenoh.open(conf))
+            except Exception as err:  # zenoh.ZError: unreachable, not an endpoint, or a refused TLS handshake
+                hint = (
+                    " (a `tls/` endpoint needs `tls={'root_ca': ...}` and, if the server requires client auth, "
+                    "a `cert` and `key` its CA signed)"
+                    if endpoint.startswith("tls/")
+                    else ""
+                )
+                raise ServerError(f"cannot connect to `{endpoint}` (endpoints[{k}]): {err}{hint}") from None
             cid = f"py-{tag}-{k}"
             self._tokens.append(self._sessions[-1].liveliness().declare_token(f"vortex/{self.namespace}/clients/{cid}"))
         deadline = time.monotonic() + self.timeout
@@ -400,15 +435,54 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         """One step of every env; the decoded reply joined over the servers: ``obs``,
         ``rewards``, ``terminated``, ``truncated``, ``was_reset`` arrays, ``infos`` (a list of
         per-env dicts, or None), and under SAME_STEP ``has_final``, ``final_obs``,
-        ``final_infos`` (a list of dicts or None). For adapters (``vortex_gym.sb3``)."""
+        ``final_infos`` (a list of dicts or None). For adapters (``vortex_gym.sb3``). A step
+        that failed for some envs only raises ``NumericalError`` with ``failed_envs``,
+        ``partial`` (five results) and ``partial_raw`` (this layout)."""
         a = self._actions(actions)
-        replies = self._call_all(
-            "step",
-            [
-                {"v": PROTOCOL_VERSION, "env_id": p.env_id, "actions": a[p.start : p.stop].tobytes(), "infos": infos}
-                for p in self.parts
-            ],
-        )
+        seen: list[dict[str, Any] | None] = []
+        try:
+            replies = self._call_all(
+                "step",
+                [
+                    {"v": PROTOCOL_VERSION, "env_id": p.env_id, "actions": a[p.start : p.stop].tobytes(), "infos": infos}
+                    for p in self.parts
+                ],
+                replies=seen,
+            )
+        except VortexGymError as exc:
+            raise self._partial_error(exc, seen, infos) from None
+        return self._join_step(replies, infos)
+
+    def _partial_error(self, exc: VortexGymError, replies: list[dict[str, Any] | None], infos: bool) -> VortexGymError:
+        """``exc`` with ``failed_envs`` (global indices) and ``partial`` (the step's five
+        results joined over the parts) when every part answered and each failing part failed
+        for some of its envs only (its error carries ``failed`` and ``partial``); else ``exc``."""
+        if len(replies) != len(self.parts) or any(r is None for r in replies):
+            return exc
+        rows: list[dict[str, Any]] = []
+        failed: list[int] = []
+        for p, r in zip(self.parts, replies):
+            assert r is not None
+            e = r.get("error")
+            if e is None:
+                rows.append(r)
+            elif "partial" in e and "failed" in e:
+                rows.append(e["partial"])
+                failed.extend(p.start + int(f["env"]) for f in e["failed"])
+            else:
+                return exc  # a part refused the whole step: no partial result
+        if not failed:
+            return exc
+        if len(self.parts) > 1:
+            exc = type(exc)(f"{exc} [envs that failed, over all servers: {failed}; the others stepped]")
+        raw = self._join_step(rows, infos)
+        exc.failed_envs = np.array(failed, dtype=np.int64)  # type: ignore[attr-defined]
+        exc.partial_raw = raw  # type: ignore[attr-defined]
+        exc.partial = self._gym_step(raw)  # type: ignore[attr-defined]
+        return exc
+
+    def _join_step(self, replies: list[dict[str, Any]], infos: bool) -> dict[str, Any]:
+        """The step replies of the parts joined in env order (``step_raw``'s layout)."""
         n, d = self.num_envs, self.obs_dim
 
         def join(key: str, dtype: Any) -> np.ndarray:
@@ -429,9 +503,12 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
         return out
 
     def step(self, actions: Any):
-        r = self.step_raw(actions)
+        return self._gym_step(self.step_raw(actions))
+
+    def _gym_step(self, r: dict[str, Any]):
+        """A joined step (``step_raw``'s layout) as Gymnasium's five results."""
         n = self.num_envs
-        infos = _with_masks(_infos(r["infos"]), self._all_true)
+        infos = _with_masks(_infos(r["infos"]) if r["infos"] is not None else {}, self._all_true)
         if "has_final" in r:
             ended = r["has_final"]
             if ended.any():

@@ -3,7 +3,8 @@
 The server is the ``env_server`` crate's (one implementation, compiled into
 ``vortex_gym._core``): the same options as ``cargo run -p env_server --release -- serve``
 (``--listen``, ``--connect``, ``--mode peer|client|router``, ``--namespace``, ``--id``,
-``--max-envs``, ``--lease-secs``, ``--workers``, ``--multicast``; ``--help`` lists them),
+``--max-envs``, ``--lease-secs``, ``--workers``, ``--multicast``, ``--max-request-bytes``,
+``--tls-root-ca``, ``--tls-cert``, ``--tls-key``, ``--tls-client-auth``; ``--help`` lists them),
 the same ready line on stdout, the same logs on stderr (``RUST_LOG``). It serves until
 interrupted: Ctrl-C (SIGINT) or SIGTERM stop it cleanly (its liveliness token is withdrawn,
 so clients see it go at once). ``--mode router --max-envs 0`` is a Zenoh router hosting no
