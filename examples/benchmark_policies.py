@@ -10,7 +10,8 @@ planner that leaves its formation only for an optimum ``M`` decades of ξ better
 ``fixed:RHO,R``, ``fixed_best`` (the scenario's best single fixed formation found by
 ``examples/scenario_study.rs`` on seeds 0..50), ``random:SEED``, and every trained agent under ``--models`` (a folder with
 ``run.json`` and ``model.zip``, see ``vortex_gym.train``) whose scenario matches — or all of
-them with ``--agents-everywhere`` (how a policy trained on one scenario does on the others) —
+them with ``--agents-everywhere`` (how a policy trained on one scenario does on the others with
+as many vehicles: the observation's length depends on N) —
 twice: ``agent:<run>`` (the final model) and ``agent_best:<run>`` (the best model on the
 training-time held-out evaluation seeds 1 000 000 + k, disjoint from these). An agent trained with
 ``--observation dict`` or ``--turn agent`` flies envs with its spaces (read from its
@@ -302,9 +303,18 @@ def agents(models: Path, scenario: str, everywhere: bool) -> list[str]:
     out = []
     for run in sorted(models.glob("*/run.json")):
         trained_on = json.loads(run.read_text())["settings"]["scenario"]
-        if everywhere or trained_on == scenario:
+        # Elsewhere only where it can act: the observation's length depends on N.
+        if trained_on == scenario or (everywhere and n_vehicles(trained_on) == n_vehicles(scenario)):
             out += [f"agent:{run.parent}", f"agent_best:{run.parent}"]
     return out
+
+
+def n_vehicles(scenario: str) -> int:
+    env = gym.make(IDS[scenario])
+    try:
+        return int(env.unwrapped.config["n_vehicles"])
+    finally:
+        env.close()
 
 
 def main(argv: list[str] | None = None) -> int:
