@@ -250,6 +250,54 @@ def summarise(results: dict[str, dict[str, Any]], reference: str = "planner") ->
     return out
 
 
+def is_classical(name: str) -> bool:
+    """A baseline policy (not a trained agent, not the truth-aware diagnostic)."""
+    return not name.startswith(("agent", "oracle"))
+
+
+def versus(results: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Every agent's mission-mean error against the strongest classical baseline of the
+    scenario (the lowest mean among the baselines flown) and against the oracle row, paired
+    per seed: mean difference with its BCa interval, relative gain 1 − agent / reference,
+    win / tie / loss."""
+    classical = {k: np.mean(r["mean_error"]) for k, r in results.items() if is_classical(k)}
+    refs = {"strongest classical": min(classical, key=classical.get)} if classical else {}
+    oracle = [k for k in results if k.startswith("oracle")]
+    if oracle:
+        refs["oracle"] = oracle[0]
+    out: dict[str, Any] = {}
+    for name, r in results.items():
+        if not name.startswith("agent"):
+            continue
+        for label, ref in refs.items():
+            a, b = np.array(r["mean_error"]), np.array(results[ref]["mean_error"])
+            d = a - b
+            wins, ties = int((d < -TOL).sum()), int((np.abs(d) <= TOL).sum())
+            out.setdefault(name, {})[label] = {
+                "reference": ref, "mean_diff": float(d.mean()), "ci": bca(d), "gain": float(1 - a.mean() / b.mean()),
+                "wins": wins, "ties": ties, "losses": len(d) - wins - ties,
+            }  # fmt: skip
+    return out
+
+
+def versus_table(scenario: str, vs: dict[str, Any]) -> str:
+    if not vs:
+        return ""
+    lines = [
+        f"Agents against the strongest classical baseline and the oracle ({scenario}, paired per seed):",
+        "",
+        "| agent | reference | gain in mission-mean error | Δ [95 % BCa] | W/T/L |",
+        "|---|---|---|---|---|",
+    ]
+    for name, rows in vs.items():
+        for label, v in rows.items():
+            lines.append(
+                f"| {name} | {label}: {v['reference']} | {100 * v['gain']:+.1f} % | {v['mean_diff']:+.4f} "
+                f"[{v['ci'][0]:+.4f}, {v['ci'][1]:+.4f}] | {v['wins']}/{v['ties']}/{v['losses']} |"
+            )
+    return "\n".join(lines)
+
+
 def table(scenario: str, summary: dict[str, Any], n: int) -> str:
     lines = [
         f"### {scenario} ({n} seeds)",
@@ -342,6 +390,7 @@ def main(argv: list[str] | None = None) -> int:
     env_kwargs = json.loads(args.env_kwargs)
     results: dict[str, dict[str, Any]] = {}
     summaries: dict[str, Any] = {}
+    comparisons: dict[str, Any] = {}
     md = []
     started = time.perf_counter()
     for scenario in args.scenarios.split(","):
@@ -370,10 +419,11 @@ def main(argv: list[str] | None = None) -> int:
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)  # fmt: skip
         results[scenario] = res
         summaries[scenario] = summarise(res)
-        md.append(table(scenario, summaries[scenario], len(seeds)))
+        comparisons[scenario] = versus(res)
+        md.append((table(scenario, summaries[scenario], len(seeds)) + "\n\n" + versus_table(scenario, comparisons[scenario])).strip())
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    doc = {**results, "summary": summaries,
+    doc = {**results, "summary": summaries, "versus": comparisons,
            "meta": {"seeds": seeds, "wall_s": time.perf_counter() - started, "command": " ".join(sys.argv)}}  # fmt: skip
     out.write_text(json.dumps(doc))
     text = "\n\n".join(md)
