@@ -4,7 +4,8 @@ Runs ``vortex_gym/VortexSamplingPaper-v0`` (truth Ω = (30, 0.5, 0.8), N = 5, 50
 σ = 0.1) with :class:`vortex_gym.baselines.ObservabilityPlanner` deciding every 50 s, prints
 the plan, the estimate and the error at every decision and a final table, and writes the
 Fig. 8 picture to ``out/mission.png``; then flies the committed trained agent
-(``models/ppo_hard_0``) beside the planner on one episode of the hard scenario.
+(``models/ppo_adaptive_0``) beside the planner on one episode of the scenario it was trained
+on (``adaptive``, where it beats every classical baseline on 50 held-out seeds).
 
     python examples/mission.py [--seed S] [--out out/mission.png]      (or: make demo)
 """
@@ -26,7 +27,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="out/mission.png")
-    parser.add_argument("--agent", default="models/ppo_hard_0", help="a trained agent to fly beside the planner")
+    parser.add_argument("--agent", default="models/ppo_adaptive_0", help="a trained agent to fly beside the planner")
     args = parser.parse_args()
 
     # xi_true (the gramian about the truth, shown in the table) is computed on request only.
@@ -76,16 +77,29 @@ def main() -> None:
         compare_with_agent(args.agent, args.seed)
 
 
+#: Registered id of each named scenario an agent may be trained on.
+SCENARIO_IDS = {
+    "paper": "vortex_gym/VortexSamplingPaper-v0",
+    "random": "vortex_gym/VortexSampling-v0",
+    "hard": "vortex_gym/VortexSamplingHard-v0",
+    "adaptive": "vortex_gym/VortexSamplingAdaptive-v0",
+}
+
+
 def compare_with_agent(folder: str, seed: int) -> None:
-    """The hard scenario, one episode per policy from the same seed: the planner beside a
-    trained agent (``make study`` compares them on 50 seeds with intervals)."""
+    """The agent's training scenario, one episode per policy from the same seed: the planner
+    beside a trained agent (``make study`` compares them on 50 seeds with intervals)."""
+    import json
+
     from vortex_gym.train import AgentPolicy
 
-    print(f"\nHard scenario (vortex_gym/VortexSamplingHard-v0), seed {seed}: the planner and the agent {folder}")
+    scenario = json.loads(open(os.path.join(folder, "run.json")).read())["settings"]["scenario"]
+    env_id = SCENARIO_IDS[scenario]
+    print(f"\n{scenario} scenario ({env_id}), seed {seed}: the planner and the agent {folder}")
     print(f"{'policy':>10}  " + "  ".join(f"{50 * (k + 1):>6}" for k in range(8)) + "   (error after each 50 s decision)")
-    agent = AgentPolicy.load(folder, best=True)
+    agent = AgentPolicy.load(folder)
     for name in ("planner", "agent"):
-        env = gym.make("vortex_gym/VortexSamplingHard-v0")
+        env = gym.make(env_id, **agent.env_kwargs) if name == "agent" else gym.make(env_id)
         policy = ObservabilityPlanner(env) if name == "planner" else agent
         obs, _ = env.reset(seed=seed)
         errors, terminated = [], False
