@@ -339,7 +339,7 @@ def plot(results: dict[str, dict[str, dict[str, Any]]], path: Path) -> None:
         ax.set_ylabel("normalised error ‖(Ω̂ − Ω)/span‖")
         ax.set_title(f"{scenario}: mean over seeds, 95 % band")
         ax.axhline(BAR, color="k", lw=0.6, ls=":")
-    axes[0][-1].legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="upper right")  # per panel: the policies differ by scenario
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
