@@ -12,18 +12,11 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from conftest import cheap
 
 ROOT = Path(__file__).resolve().parents[2]
 BINARY = ROOT / "target" / "release" / "env_server"
-CHEAP = {
-    "t_opt": 10.0,
-    "t_final": 30.0,
-    "filter": {"grid": {"axes": [
-        {"lower": 2.0, "upper": 100.0, "n": 8},
-        {"lower": 0.02, "upper": 1.0, "n": 8},
-        {"lower": 0.02, "upper": 1.0, "n": 8},
-    ]}},
-}  # fmt: skip
+CHEAP = cheap(10.0, 30.0)
 
 
 def free_port() -> int:

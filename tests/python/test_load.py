@@ -20,6 +20,7 @@ import time
 import numpy as np
 import psutil
 import pytest
+from conftest import cheap
 from server_util import CHEAP, Server
 
 import vortex_gym
@@ -28,15 +29,7 @@ from vortex_gym.remote import RemoteVectorEnv
 CLIENTS, ENVS, STEPS = 4, 16, 12
 # The paper's 50x50x50 grid (125k cells, ~1 MB per posterior-sized array per env), so that the
 # 32 envs per server are plainly visible in its RSS.
-CONFIG = {
-    "t_opt": 10.0,
-    "t_final": 60.0,
-    "filter": {"grid": {"axes": [
-        {"lower": 2.0, "upper": 100.0, "n": 50},
-        {"lower": 0.02, "upper": 1.0, "n": 50},
-        {"lower": 0.02, "upper": 1.0, "n": 50},
-    ]}},
-}  # fmt: skip
+CONFIG = cheap(10.0, 60.0, n=50)
 #: After close, RSS may exceed its baseline by at most this (allocator slack, Zenoh caches;
 #: measured growth over 3 more rounds: 0.3-1.8 MB).
 TOLERANCE_MB = 8.0

@@ -15,7 +15,39 @@ from .vector import BatchBuffers
 __all__ = ["VortexVecEnv", "RemoteVecEnv"]
 
 
-class VortexVecEnv(VecEnv):
+class _VecEnvPlumbing(VecEnv):
+    """What both adapters share of SB3's VecEnv API: per-env attribute dicts (``_attrs``),
+    index selection, no wrappers, no images."""
+
+    _attrs: list[dict[str, Any]]
+
+    def _indices(self, indices: VecEnvIndices) -> Iterable[int]:
+        if indices is None:
+            return range(self.num_envs)
+        if isinstance(indices, (int, np.integer)):
+            return [int(indices)]
+        return list(indices)
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        out = []
+        for i in self._indices(indices):
+            if attr_name not in self._attrs[i]:
+                raise AttributeError(f"{type(self).__name__} env {i} has no attribute {attr_name!r}")
+            out.append(self._attrs[i][attr_name])
+        return out
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        for i in self._indices(indices):
+            self._attrs[i][attr_name] = value
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None for _ in range(self.num_envs)]
+
+
+class VortexVecEnv(_VecEnvPlumbing):
     """``num_envs`` vortex-sampling envs in Rust threads, as a stable-baselines3 ``VecEnv``.
 
     Finished envs reset within the same step (SB3's convention): ``infos[i]`` then carries
@@ -88,36 +120,12 @@ class VortexVecEnv(VecEnv):
     def close(self) -> None:
         pass
 
-    def _indices(self, indices: VecEnvIndices) -> Iterable[int]:
-        if indices is None:
-            return range(len(self._attrs))
-        if isinstance(indices, (int, np.integer)):
-            return [int(indices)]
-        return list(indices)
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        out = []
-        for i in self._indices(indices):
-            if attr_name not in self._attrs[i]:
-                raise AttributeError(f"VortexVecEnv env {i} has no attribute {attr_name!r}")
-            out.append(self._attrs[i][attr_name])
-        return out
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        for i in self._indices(indices):
-            self._attrs[i][attr_name] = value
-
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any) -> list[Any]:
         targets = list(self._indices(indices))
         if method_name == "info":
             return [self.core.info(i) for i in targets]
         raise AttributeError(f"VortexVecEnv envs have no method {method_name!r} (available: 'info')")
 
-    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
-
-    def get_images(self) -> Sequence[np.ndarray | None]:
-        return [None for _ in range(self.num_envs)]
 
 
 def _info_dict(row: dict[str, Any]) -> dict[str, Any]:
@@ -136,7 +144,7 @@ def _info_dict(row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-class RemoteVecEnv(VecEnv):
+class RemoteVecEnv(_VecEnvPlumbing):
     """``num_envs`` vortex-sampling envs on ``env_server`` processes, as a stable-baselines3 ``VecEnv``:
     the SB3 face of :class:`vortex_gym.remote.RemoteVectorEnv` (same arguments: ``endpoints``,
     ``namespace``, ``timeout``, ``scenario``, any ``EnvConfig`` field...), with the
@@ -198,32 +206,8 @@ class RemoteVecEnv(VecEnv):
     def close(self) -> None:
         self.venv.close()
 
-    def _indices(self, indices: VecEnvIndices) -> Iterable[int]:
-        if indices is None:
-            return range(self.num_envs)
-        if isinstance(indices, (int, np.integer)):
-            return [int(indices)]
-        return list(indices)
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        out = []
-        for i in self._indices(indices):
-            if attr_name not in self._attrs[i]:
-                raise AttributeError(f"RemoteVecEnv env {i} has no attribute {attr_name!r}")
-            out.append(self._attrs[i][attr_name])
-        return out
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        for i in self._indices(indices):
-            self._attrs[i][attr_name] = value
-
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any) -> list[Any]:
         if method_name == "info":
             return [dict(self._infos[i]) for i in self._indices(indices)]
         raise AttributeError(f"RemoteVecEnv envs have no method {method_name!r} (available: 'info')")
 
-    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
-
-    def get_images(self) -> Sequence[np.ndarray | None]:
-        return [None for _ in range(self.num_envs)]
