@@ -377,7 +377,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--oracle", action="append", default=[], metavar="SCENARIO=PATH",
                    help="add the truth-aware oracle row (a diagnostic) from a scenario_study JSON on the same seeds")  # fmt: skip
     p.add_argument("--out", default="out/benchmark.json")
+    p.add_argument("--replot", metavar="JSON", help="only draw the error-versus-time plot of a written benchmark JSON to --out (a .png)")  # fmt: skip
+    p.add_argument("--rows", default="", help="with --replot: `scenario=policy,policy;scenario=...` (default every row)")  # fmt: skip
     args = p.parse_args(argv)
+    if args.replot:
+        doc = json.loads(Path(args.replot).read_text())
+        keep = dict(item.split("=", 1) for item in args.rows.split(";") if item)
+        scenarios = [k for k in keep] or [k for k in doc if k not in ("summary", "versus", "meta")]
+        rows = {sc: {k: doc[sc][k] for k in (split_policies(keep[sc]) if sc in keep else doc[sc])} for sc in scenarios}
+        plot(rows, Path(args.out))
+        return 0
     seeds = list(range(args.seed_base, args.seed_base + args.seeds))
     for item in args.oracle:
         scenario, _, path = item.partition("=")
