@@ -8,6 +8,7 @@
 //! relative to the flow is 1.
 
 use crate::error::Error;
+use crate::lanes::{Real, exp, ln};
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 use std::fmt::Debug;
@@ -63,6 +64,64 @@ pub struct FlowSample {
     pub velocity: Vec2,
     /// Spatial Jacobian `J_f = ∂f/∂r` (1 / time); `ḟ = J_f ṙ`.
     pub jacobian: Mat2,
+}
+
+/// A [`FlowSample`] in components, one lane or several ([`crate::lanes`]): velocity
+/// `(vx, vy)` and Jacobian `[[jxx, jxy], [jyx, jyy]]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample<T> {
+    /// Flow velocity, x component.
+    pub vx: T,
+    /// Flow velocity, y component.
+    pub vy: T,
+    /// `∂f_x/∂x`.
+    pub jxx: T,
+    /// `∂f_x/∂y`.
+    pub jxy: T,
+    /// `∂f_y/∂x`.
+    pub jyx: T,
+    /// `∂f_y/∂y`.
+    pub jyy: T,
+}
+
+impl<T: Real> Sample<T> {
+    /// `m ? self : other`, component by component.
+    #[inline(always)]
+    pub fn select(self, m: T::Mask, other: Self) -> Self {
+        Self {
+            vx: T::select(m, self.vx, other.vx),
+            vy: T::select(m, self.vy, other.vy),
+            jxx: T::select(m, self.jxx, other.jxx),
+            jxy: T::select(m, self.jxy, other.jxy),
+            jyx: T::select(m, self.jyx, other.jyx),
+            jyy: T::select(m, self.jyy, other.jyy),
+        }
+    }
+}
+
+impl From<FlowSample> for Sample<f64> {
+    #[inline]
+    fn from(s: FlowSample) -> Self {
+        let (v, j) = (s.velocity, s.jacobian);
+        Self { vx: v.x, vy: v.y, jxx: j[(0, 0)], jxy: j[(0, 1)], jyx: j[(1, 0)], jyy: j[(1, 1)] }
+    }
+}
+
+impl From<Sample<f64>> for FlowSample {
+    #[inline]
+    fn from(s: Sample<f64>) -> Self {
+        FlowSample { velocity: Vec2::new(s.vx, s.vy), jacobian: Mat2::new(s.jxx, s.jxy, s.jyx, s.jyy) }
+    }
+}
+
+/// A flow whose closed-loop runs may be stepped several at a time in SIMD lanes
+/// ([`FlowModel::lane_flow`], [`crate::lanes`]). New lane flows are added as variants.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum LaneFlow {
+    /// The Rankine vortex: [`RankineVortex::scale`], [`RankineVortex::sample_lanes`] and
+    /// [`RankineVortex::pair_lanes`].
+    Rankine,
 }
 
 /// An exact, specialised update kernel of the Bayesian filter's amplitude path that a flow
@@ -158,6 +217,15 @@ pub trait FlowModel: Send + Sync + Debug {
         None
     }
 
+    /// Whether closed-loop runs of this flow may be stepped four at a time in SIMD lanes
+    /// (the gramian's runs; [`crate::lanes`]). `Some(LaneFlow::Rankine)` promises that
+    /// [`FlowModel::velocity`], [`FlowModel::sample`] and
+    /// [`FlowModel::sample_and_velocity`] are [`RankineVortex`]'s, bit for bit. `None` (the
+    /// default): runs are stepped one by one.
+    fn lane_flow(&self) -> Option<LaneFlow> {
+        None
+    }
+
     /// Checks that `omega` has `M` entries, each finite and inside the domain where the
     /// model's formula is defined (see [`ParamSpec`]).
     ///
@@ -240,6 +308,153 @@ impl RankineVortex {
         let q = radius / r_max;
         if q <= 1.0 { q } else { q.powf(-mu) }
     }
+
+    /// Eqs. (7)-(8) as `f = s · (−y, x)` for the prepared parameters `p`, one lane or
+    /// several ([`crate::lanes`]): `s = v_max / r_max` inside the core,
+    /// `s = v_max (ρ / r_max)^(−μ) / ρ` outside, the profile as
+    /// `exp(−μ (ln ρ − ln r_max))` ([`RankineLanes`]).
+    #[inline(always)]
+    pub fn scale<T: Real>(p: &RankineLanes<T>, x: T, y: T) -> T {
+        let rad2 = x * x + y * y;
+        let inside = T::less_eq(rad2, p.r_max2);
+        if !T::any(T::not(inside)) {
+            return p.core;
+        }
+        let outer = OuterPoint::new(rad2);
+        T::select(inside, p.core, outer.scale(p, outer.profile(p)))
+    }
+
+    /// Velocity and Jacobian of eqs. (7)-(8) for the prepared parameters `p`, one lane or
+    /// several. Inside the core `J = (v_max / r_max) [[0, −1], [1, 0]]`; outside, with
+    /// `a = v_max (ρ / r_max)^(−μ) / ρ` and `k = (μ + 1) / ρ²`,
+    /// `J = a [[k x y, −1 + k y²], [1 − k x², −k x y]]`.
+    #[inline(always)]
+    pub fn sample_lanes<T: Real>(p: &RankineLanes<T>, x: T, y: T) -> Sample<T> {
+        let rad2 = x * x + y * y;
+        let inside = T::less_eq(rad2, p.r_max2);
+        let core = Self::core_sample(p, x, y);
+        if !T::any(T::not(inside)) {
+            return core;
+        }
+        let outer = OuterPoint::new(rad2);
+        core.select(inside, outer.sample(p, outer.profile(p), x, y))
+    }
+
+    /// `(sample of a, velocity of b)` at one point, one lane or several: the closed loop's
+    /// per-vehicle pair (estimate, truth), sharing `‖r‖`, `1/‖r‖` and `ln ‖r‖`, and the
+    /// profile itself when `a` and `b` have the same `r_max` and `μ` in every lane.
+    /// Bit-identical to [`RankineVortex::sample_lanes`] and [`RankineVortex::scale`] called
+    /// apart.
+    #[inline(always)]
+    pub fn pair_lanes<T: Real>(
+        a: &RankineLanes<T>,
+        b: &RankineLanes<T>,
+        x: T,
+        y: T,
+        shared: bool,
+    ) -> (Sample<T>, [T; 2]) {
+        let rad2 = x * x + y * y;
+        let (in_a, in_b) = (T::less_eq(rad2, a.r_max2), T::less_eq(rad2, b.r_max2));
+        let core = Self::core_sample(a, x, y);
+        if !T::any(T::not(T::and(in_a, in_b))) {
+            return (core, [-b.core * y, b.core * x]);
+        }
+        let outer = OuterPoint::new(rad2);
+        let pw_a = outer.profile(a);
+        let pw_b = if shared { pw_a } else { outer.profile(b) };
+        let sample = core.select(in_a, outer.sample(a, pw_a, x, y));
+        let s = T::select(in_b, b.core, outer.scale(b, pw_b));
+        (sample, [-s * y, s * x])
+    }
+
+    #[inline(always)]
+    fn core_sample<T: Real>(p: &RankineLanes<T>, x: T, y: T) -> Sample<T> {
+        let (a, zero) = (p.core, T::splat(0.0));
+        Sample { vx: -a * y, vy: a * x, jxx: zero, jxy: -a, jyx: a, jyy: zero }
+    }
+}
+
+/// Rankine parameters `(r_max, v_max, μ)` prepared for [`RankineVortex::scale`],
+/// [`RankineVortex::sample_lanes`] and [`RankineVortex::pair_lanes`], one lane or several:
+/// what depends on the parameters alone is computed once (`r_max²`, `v_max / r_max`,
+/// `ln r_max`, `μ + 1`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RankineLanes<T> {
+    /// `r_max²`.
+    pub r_max2: T,
+    /// `v_max`.
+    pub v_max: T,
+    /// `μ`.
+    pub mu: T,
+    /// `μ + 1`.
+    pub mu1: T,
+    /// `v_max / r_max`, the core's rate.
+    pub core: T,
+    /// `ln r_max` ([`crate::lanes::ln`]).
+    pub ln_r: T,
+}
+
+impl<T: Real> RankineLanes<T> {
+    /// Prepares `p = (r_max, v_max, μ)`.
+    #[inline(always)]
+    pub fn new(p: [T; 3]) -> Self {
+        let [r_max, v_max, mu] = p;
+        Self {
+            r_max2: r_max * r_max,
+            v_max,
+            mu,
+            mu1: mu + T::splat(1.0),
+            core: v_max / r_max,
+            ln_r: ln(r_max),
+        }
+    }
+}
+
+impl RankineLanes<f64> {
+    /// Prepares the first three entries of `omega`.
+    #[inline(always)]
+    pub fn of(omega: &[f64]) -> Self {
+        Self::new([omega[0], omega[1], omega[2]])
+    }
+}
+
+/// What a point outside the core shares between parameter vectors: `1/‖r‖`, `ln ‖r‖`.
+#[derive(Clone, Copy)]
+struct OuterPoint<T> {
+    inv_rad: T,
+    ln_rad: T,
+}
+
+impl<T: Real> OuterPoint<T> {
+    #[inline(always)]
+    fn new(rad2: T) -> Self {
+        let rad = rad2.sqrt();
+        Self { inv_rad: T::splat(1.0) / rad, ln_rad: ln(rad) }
+    }
+    /// Eq. (8)'s profile `(ρ / r_max)^(−μ) = exp(−μ (ln ρ − ln r_max))`.
+    #[inline(always)]
+    fn profile(&self, p: &RankineLanes<T>) -> T {
+        exp(-(p.mu * (self.ln_rad - p.ln_r)))
+    }
+    /// `a = v_max · profile / ρ`.
+    #[inline(always)]
+    fn scale(&self, p: &RankineLanes<T>, profile: T) -> T {
+        p.v_max * profile * self.inv_rad
+    }
+    #[inline(always)]
+    fn sample(&self, p: &RankineLanes<T>, profile: T, x: T, y: T) -> Sample<T> {
+        let a = self.scale(p, profile);
+        let k = p.mu1 * (self.inv_rad * self.inv_rad);
+        let one = T::splat(1.0);
+        Sample {
+            vx: -a * y,
+            vy: a * x,
+            jxx: a * k * x * y,
+            jxy: a * (k * y * y - one),
+            jyx: a * (one - k * x * x),
+            jyy: -a * k * x * y,
+        }
+    }
 }
 
 impl FlowModel for RankineVortex {
@@ -251,84 +466,36 @@ impl FlowModel for RankineVortex {
         &Self::SPECS
     }
 
-    /// Eqs. (7)-(8) in Cartesian form: `f = v_max h(ρ) (−y, x) / ρ`.
+    /// Eqs. (7)-(8) in Cartesian form: `f = v_max h(ρ) (−y, x) / ρ` ([`RankineVortex::scale`]).
     #[inline]
     fn velocity(&self, omega: &[f64], r: Vec2) -> Vec2 {
-        let (r_max, v_max, mu) = (omega[0], omega[1], omega[2]);
-        let rad2 = r.x * r.x + r.y * r.y;
-        let scale = if rad2 <= r_max * r_max {
-            // Inside the core: v_max (ρ / r_max) t̂ = (v_max / r_max) (−y, x).
-            v_max / r_max
-        } else {
-            // Outside: v_max (ρ / r_max)^(−μ) / ρ.
-            let rad = rad2.sqrt();
-            v_max * (rad / r_max).powf(-mu) / rad
-        };
-        Vec2::new(-scale * r.y, scale * r.x)
+        let s = Self::scale(&RankineLanes::of(omega), r.x, r.y);
+        Vec2::new(-s * r.y, s * r.x)
     }
 
-    /// Velocity of eqs. (7)-(8) and its Jacobian. Inside the core
-    /// `J = (v_max / r_max) [[0, −1], [1, 0]]`; outside, with `a = v_max (ρ / r_max)^(−μ) / ρ`
-    /// and `k = (μ + 1) / ρ²`,
-    /// `J = a [[k x y, −1 + k y²], [1 − k x², −k x y]]`.
+    /// Velocity of eqs. (7)-(8) and its Jacobian ([`RankineVortex::sample_lanes`]).
     #[inline]
     fn sample(&self, omega: &[f64], r: Vec2) -> FlowSample {
-        let (r_max, v_max, mu) = (omega[0], omega[1], omega[2]);
-        let rad2 = r.x * r.x + r.y * r.y;
-        if rad2 <= r_max * r_max {
-            let a = v_max / r_max;
-            FlowSample { velocity: Vec2::new(-a * r.y, a * r.x), jacobian: Mat2::new(0.0, -a, a, 0.0) }
-        } else {
-            let rad = rad2.sqrt();
-            let a = v_max * (rad / r_max).powf(-mu) / rad;
-            let k = (mu + 1.0) / rad2;
-            let (x, y) = (r.x, r.y);
-            FlowSample {
-                velocity: Vec2::new(-a * y, a * x),
-                jacobian: Mat2::new(
-                    a * k * x * y,
-                    a * (k * y * y - 1.0),
-                    a * (1.0 - k * x * x),
-                    -a * k * x * y,
-                ),
-            }
-        }
+        Self::sample_lanes(&RankineLanes::of(omega), r.x, r.y).into()
     }
 
-    /// When `a` and `b` share `r_max` and `μ` (the estimate on the truth's node; the
-    /// gramian's `v_max ± ε` runs) the profile `(ρ / r_max)^(−μ)` is one `powf` for both;
-    /// the results are those of the separate calls, bit for bit (same operations on the
-    /// same values).
+    /// The estimate's sample and the truth's velocity at one point
+    /// ([`RankineVortex::pair_lanes`]): when `a` and `b` share `r_max` and `μ` (the
+    /// estimate on the truth's node; the gramian's `v_max ± ε` runs) the profile
+    /// `(ρ / r_max)^(−μ)` is computed once; the results are those of the separate calls,
+    /// bit for bit (same operations on the same values).
     #[inline]
     fn sample_and_velocity(&self, a: &[f64], b: &[f64], r: Vec2) -> (FlowSample, Vec2) {
-        if a[0] != b[0] || a[2] != b[2] {
-            return (self.sample(a, r), self.velocity(b, r));
-        }
-        let (r_max, mu) = (a[0], a[2]);
-        let rad2 = r.x * r.x + r.y * r.y;
-        let (x, y) = (r.x, r.y);
-        if rad2 <= r_max * r_max {
-            let (ka, kb) = (a[1] / r_max, b[1] / r_max);
-            let sample =
-                FlowSample { velocity: Vec2::new(-ka * y, ka * x), jacobian: Mat2::new(0.0, -ka, ka, 0.0) };
-            (sample, Vec2::new(-kb * y, kb * x))
-        } else {
-            let rad = rad2.sqrt();
-            let p = (rad / r_max).powf(-mu);
-            let ka = a[1] * p / rad;
-            let kb = b[1] * p / rad;
-            let k = (mu + 1.0) / rad2;
-            let sample = FlowSample {
-                velocity: Vec2::new(-ka * y, ka * x),
-                jacobian: Mat2::new(
-                    ka * k * x * y,
-                    ka * (k * y * y - 1.0),
-                    ka * (1.0 - k * x * x),
-                    -ka * k * x * y,
-                ),
-            };
-            (sample, Vec2::new(-kb * y, kb * x))
-        }
+        let shared = a[0] == b[0] && a[2] == b[2];
+        let (sample, v) = Self::pair_lanes(&RankineLanes::of(a), &RankineLanes::of(b), r.x, r.y, shared);
+        (sample.into(), Vec2::new(v[0], v[1]))
+    }
+
+    /// Runs of the Rankine vortex may be stepped in SIMD lanes: the three methods above are
+    /// the generic formulas of [`RankineVortex::scale`], [`RankineVortex::sample_lanes`] and
+    /// [`RankineVortex::pair_lanes`] at one lane.
+    fn lane_flow(&self) -> Option<LaneFlow> {
+        Some(LaneFlow::Rankine)
     }
 
     /// `v_max`, reached on the circle `‖r‖ = r_max` (for `μ ≥ 0`).
@@ -406,6 +573,9 @@ impl FlowModel for AnyFlow {
     }
     fn amplitude_kernel(&self) -> Option<AmplitudeKernel> {
         dispatch!(self, m => m.amplitude_kernel())
+    }
+    fn lane_flow(&self) -> Option<LaneFlow> {
+        dispatch!(self, m => m.lane_flow())
     }
 }
 

@@ -8,6 +8,7 @@
 
 use crate::error::{Error, Result};
 use crate::flow::Vec2;
+use crate::lanes::Real;
 use serde::{Deserialize, Serialize};
 
 /// Turning direction of the circles, the sign of `ω₀`.
@@ -229,30 +230,59 @@ impl FormationControl {
     pub fn course_rate_commands(&self, pos: &[Vec2], vel: &[Vec2], centres: &mut [Vec2], out: &mut [f64]) {
         let n = pos.len();
         debug_assert!(vel.len() == n && centres.len() == n && out.len() == n);
-        let mut mean = Vec2::zeros();
-        for k in 0..n {
-            centres[k] = circle_centre(pos[k], vel[k], self.omega0);
-            mean += centres[k];
-        }
-        mean /= n as f64;
-        for k in 0..n {
-            let (c, rdot) = (centres[k], vel[k]);
-            let s = rdot.norm();
-            let radial = self.radial_term(c, rdot);
-            let x = match self.controller {
-                Controller::Theorem1 => radial,
-                Controller::Theorem2 => rdot.dot(&(c - mean)) + self.informed[k] * radial,
-            };
-            out[k] = self.omega0 * s * (1.0 + self.gain * x);
+        let pos: Vec<[f64; 2]> = pos.iter().map(|p| [p.x, p.y]).collect();
+        let vel: Vec<[f64; 2]> = vel.iter().map(|v| [v.x, v.y]).collect();
+        let speed: Vec<f64> = vel.iter().map(|v| (v[0] * v[0] + v[1] * v[1]).sqrt()).collect();
+        let inv_speed: Vec<f64> = speed.iter().map(|s| 1.0 / s).collect();
+        let mut c = vec![[0.0; 2]; n];
+        self.commands_lanes(self.rho, self.omega0, &pos, &vel, &speed, &inv_speed, &mut c, out);
+        for (dst, c) in centres.iter_mut().zip(c) {
+            *dst = Vec2::new(c[0], c[1]);
         }
     }
 
-    /// `(1 − ρ/‖c‖)(ṙ·r)`, evaluated as `ṙ·c − ρ ṙ·ĉ`.
-    #[inline]
-    fn radial_term(&self, c: Vec2, rdot: Vec2) -> f64 {
-        let norm = c.norm();
-        let along = rdot.dot(&c);
-        if norm > 0.0 { along - self.rho * along / norm } else { 0.0 }
+    /// [`FormationControl::course_rate_commands`] in components, one lane or several
+    /// ([`crate::lanes`]), with this controller's gain, law and informed flags and the given
+    /// `ρ`, `ω₀` (per lane), the speeds `‖ṙ_k‖` and their inverses. No allocation.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub(crate) fn commands_lanes<T: Real>(
+        &self,
+        rho: T,
+        omega0: T,
+        pos: &[[T; 2]],
+        vel: &[[T; 2]],
+        speed: &[T],
+        inv_speed: &[T],
+        centres: &mut [[T; 2]],
+        out: &mut [T],
+    ) {
+        let n = pos.len();
+        let inv_omega0 = T::splat(1.0) / omega0;
+        let (mut mx, mut my) = (T::splat(0.0), T::splat(0.0));
+        for k in 0..n {
+            let c = centre_lanes(pos[k], vel[k], inv_speed[k] * inv_omega0);
+            centres[k] = c;
+            mx = mx + c[0];
+            my = my + c[1];
+        }
+        let nf = T::splat(n as f64);
+        let (mx, my) = (mx / nf, my / nf);
+        let (zero, one, gain) = (T::splat(0.0), T::splat(1.0), T::splat(self.gain));
+        for k in 0..n {
+            let (c, v, s) = (centres[k], vel[k], speed[k]);
+            // (1 − ρ/‖c‖)(ṙ·r) = ṙ·c − ρ ṙ·ĉ, 0 at c = 0.
+            let norm = (c[0] * c[0] + c[1] * c[1]).sqrt();
+            let along = v[0] * c[0] + v[1] * c[1];
+            let radial = T::select(T::less(zero, norm), along - rho * along * (one / norm), zero);
+            let x = match self.controller {
+                Controller::Theorem1 => radial,
+                Controller::Theorem2 => {
+                    v[0] * (c[0] - mx) + v[1] * (c[1] - my) + T::splat(self.informed[k]) * radial
+                }
+            };
+            out[k] = omega0 * s * (one + gain * x);
+        }
     }
 
     /// The Lyapunov function of the active control law: eq. (29) for Theorem 1, eq. (32)
@@ -268,8 +298,16 @@ impl FormationControl {
 /// Eq. (26): the instantaneous circle centre `c = r + (ω₀ s)⁻¹ (−ẏ, ẋ)`.
 #[inline]
 pub fn circle_centre(r: Vec2, rdot: Vec2, omega0: f64) -> Vec2 {
-    let s = rdot.norm();
-    r + Vec2::new(-rdot.y, rdot.x) / (omega0 * s)
+    let s = (rdot.x * rdot.x + rdot.y * rdot.y).sqrt();
+    let c = centre_lanes([r.x, r.y], [rdot.x, rdot.y], (1.0 / s) * (1.0 / omega0));
+    Vec2::new(c[0], c[1])
+}
+
+/// Eq. (26) in components, one lane or several ([`crate::lanes`]), with
+/// `scale = (1/s)(1/ω₀)`: `c = r + scale · (−ẏ, ẋ)`.
+#[inline(always)]
+pub(crate) fn centre_lanes<T: Real>(r: [T; 2], rdot: [T; 2], scale: T) -> [T; 2] {
+    [r[0] + (-rdot[1]) * scale, r[1] + rdot[0] * scale]
 }
 
 /// A state on the circle of centre `centre` and signed rate `omega0` (radius `1/|ω₀|`), at

@@ -174,6 +174,18 @@ pub trait SystemRun {
     fn output_into(&mut self, out: &mut [f64]);
     /// Advances the run by one step `dt`. Must not allocate.
     fn step(&mut self);
+
+    /// The outputs of every run of `runs` at `t = 0, 1, …, steps` (`(steps + 1) × p`,
+    /// time-major, one vector per run, in order): by default each run on its own,
+    /// `output_into` then `step` as [`empirical_gramian`]'s lockstep pass calls them. An
+    /// implementation may simulate several runs together (the closed loop steps four in SIMD
+    /// lanes) when the bits are those of the default.
+    fn trajectories(runs: Vec<Self>, steps: usize, p: usize) -> Vec<Vec<f64>>
+    where
+        Self: Sized,
+    {
+        runs.into_iter().map(|run| trajectory(run, steps, p)).collect()
+    }
 }
 
 /// A system whose output trajectory depends on a parameter vector `p ∈ ℝᴹ`, simulated on a
@@ -308,7 +320,12 @@ struct Slots {
 /// `cfg.control` is a property of closed-loop systems and is not read here.
 pub fn empirical_gramian<S: PerturbedSystem>(system: &S, cfg: &GramianConfig) -> Result<Gramian> {
     let (plan, runs) = prepare(system, cfg)?;
-    lockstep(plan, runs)
+    if plan.n_runs * (plan.steps + 1) * plan.p > SPLIT_MAX_VALUES {
+        return lockstep(plan, runs);
+    }
+    // Stored trajectories let the runs be simulated together (SIMD lanes); the same bits.
+    let trajectories = SystemRun::trajectories(runs, plan.steps, plan.p);
+    from_trajectories(plan, &trajectories)
 }
 
 /// Eq. (21) with every run stepped in lockstep, the products accumulated on the fly.
@@ -533,6 +550,19 @@ impl<F: FlowModel + Clone> SystemRun for ClosedLoop<F> {
     fn step(&mut self) {
         ClosedLoop::step(self);
     }
+    /// Four runs at a time in SIMD lanes where they can share them (a lane flow such as the
+    /// Rankine vortex, the same fleet and controller settings: the gramian's runs), bit for
+    /// bit the runs stepped alone; the others one by one.
+    fn trajectories(runs: Vec<Self>, steps: usize, p: usize) -> Vec<Vec<f64>> {
+        let mut out = Vec::with_capacity(runs.len());
+        for group in runs.chunks(crate::closed_loop::lanes::LANES) {
+            match crate::closed_loop::lanes::trajectories(group, steps) {
+                Some(t) if p == 2 * group[0].n_vehicles() => out.extend(t),
+                _ => out.extend(group.iter().map(|run| trajectory(run.clone(), steps, p))),
+            }
+        }
+        out
+    }
 }
 
 /// The closed loop (1) of `N` vehicles as a [`PerturbedSystem`] of the flow parameters.
@@ -701,6 +731,10 @@ where
 /// runs in lockstep in one task, storing nothing.
 const SPLIT_MAX_VALUES: usize = 1 << 22;
 
+/// Runs per task of a split sweep: the closed loop's SIMD lane count, so that a task's runs
+/// step together ([`SystemRun::trajectories`]).
+const RUN_GROUP: usize = crate::closed_loop::lanes::LANES;
+
 /// [`empirical_gramian`] of every system, in parallel over every (system, run) pair (at
 /// most `max_values` stored outputs; else one lockstep task per system).
 ///
@@ -722,17 +756,32 @@ where
     if values > max_values {
         return prepared.into_par_iter().map(|r| r.and_then(|(plan, runs)| lockstep(plan, runs))).collect();
     }
-    // One task per run, in system order then run order.
+    // One task per group of up to `RUN_GROUP` consecutive runs of the same length, in
+    // system order then run order.
     let mut plans = Vec::with_capacity(prepared.len());
-    let mut tasks = Vec::new();
+    let mut tasks: Vec<(Vec<S::Run>, usize, usize)> = Vec::new();
     for r in prepared {
         plans.push(r.map(|(plan, runs)| {
-            tasks.extend(runs.into_iter().map(|run| (run, plan.steps, plan.p)));
+            for run in runs {
+                match tasks.last_mut() {
+                    Some((group, steps, p))
+                        if group.len() < RUN_GROUP && (*steps, *p) == (plan.steps, plan.p) =>
+                    {
+                        group.push(run)
+                    }
+                    _ => tasks.push((vec![run], plan.steps, plan.p)),
+                }
+            }
             plan
         }));
     }
-    let trajectories: Vec<Vec<f64>> =
-        tasks.into_par_iter().map(|(run, steps, p)| trajectory(run, steps, p)).collect();
+    let trajectories: Vec<Vec<f64>> = tasks
+        .into_par_iter()
+        .map(|(runs, steps, p)| SystemRun::trajectories(runs, steps, p))
+        .collect::<Vec<_>>()
+        .into_iter()
+        .flatten()
+        .collect();
     // Each system's trajectories, in order.
     let mut rest = trajectories.into_iter();
     let jobs: Vec<Result<(Plan, Vec<Vec<f64>>)>> = plans

@@ -13,6 +13,7 @@
 //! | [`filter`] | the recursive Bayesian grid filter (23)-(25) |
 //! | [`gramian`] | the empirical observability gramian (21) and metrics (19)-(20) |
 //! | [`config`] | TOML / JSON configuration, validated |
+//! | [`lanes`] | one number or four SIMD lanes: `exp`, `ln`, `sin_cos` written once for both |
 //!
 //! Units: the vehicle's speed relative to the flow is 1; lengths and times share one
 //! arbitrary unit (the paper's figures use r_max = 30, circles of radius 10).
@@ -38,6 +39,7 @@ pub mod filter;
 pub mod flow;
 pub mod formation;
 pub mod gramian;
+pub mod lanes;
 pub mod vehicle;
 
 pub use error::{Error, Result};

@@ -10,7 +10,8 @@
 //! Path planning commands the rate `v = γ̇` of the inertial course `γ` instead; the derived
 //! form of eq. (16) (PAPER_NOTES.md) converts one into the other.
 
-use crate::flow::{FlowSample, Mat2, Vec2};
+use crate::flow::{FlowSample, Mat2, Sample, Vec2};
+use crate::lanes::Real;
 use serde::{Deserialize, Serialize};
 
 /// The true state of one vehicle.
@@ -37,10 +38,11 @@ impl VehicleState {
         Vec2::new(self.x, self.y)
     }
 
-    /// Unit vector of the flow-relative velocity, `(cos θ, sin θ)`.
+    /// Unit vector of the flow-relative velocity, `(cos θ, sin θ)` ([`crate::lanes::sin_cos`],
+    /// the closed loop's own: the same bits in a SIMD lane).
     #[inline]
     pub fn heading(&self) -> Vec2 {
-        let (s, c) = self.theta.sin_cos();
+        let (s, c) = crate::lanes::sin_cos(self.theta);
         Vec2::new(c, s)
     }
 
@@ -106,14 +108,35 @@ pub fn course_rate_coefficients(theta: f64, sample: &FlowSample) -> (f64, f64) {
 /// [`course_rate_coefficients`] from an already computed inertial velocity `ṙ`.
 #[inline]
 pub(crate) fn course_rate_coefficients_with(rdot: Vec2, flow: &Vec2, jac: &Mat2) -> (f64, f64) {
-    let s2 = rdot.norm_squared();
-    let s = s2.sqrt();
-    // cos γ = ẋ / s, sin γ = ẏ / s.
-    let (cg, sg) = (rdot.x / s, rdot.y / s);
-    let fdot = jac * rdot;
-    let gain = 1.0 - (flow.x * cg + flow.y * sg) / s;
-    let drift = (fdot.y * cg - fdot.x * sg) / s;
-    (gain, drift)
+    let c =
+        course_rate_lanes([rdot.x, rdot.y], &Sample::from(FlowSample { velocity: *flow, jacobian: *jac }));
+    (c.gain, c.drift)
+}
+
+/// Eq. (16)'s coefficients and the speed they come from, one lane or several.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct CourseRate<T> {
+    /// `γ̇ = gain · u + drift`.
+    pub gain: T,
+    pub drift: T,
+    /// `s = ‖ṙ‖` and `1/s`.
+    pub speed: T,
+    pub inv_speed: T,
+}
+
+/// [`course_rate_coefficients`] in components, one lane or several ([`crate::lanes`]):
+/// `s = ‖ṙ‖`, `(cos γ, sin γ) = ṙ / s`, `ḟ = J ṙ`, `gain = 1 − (f · (cos γ, sin γ)) / s`,
+/// `drift = (ḟ_y cos γ − ḟ_x sin γ) / s`, the divisions as products with `1/s`.
+#[inline(always)]
+pub(crate) fn course_rate_lanes<T: Real>(rdot: [T; 2], f: &Sample<T>) -> CourseRate<T> {
+    let speed = (rdot[0] * rdot[0] + rdot[1] * rdot[1]).sqrt();
+    let inv_speed = T::splat(1.0) / speed;
+    let (cg, sg) = (rdot[0] * inv_speed, rdot[1] * inv_speed);
+    let fdx = f.jxx * rdot[0] + f.jxy * rdot[1];
+    let fdy = f.jyx * rdot[0] + f.jyy * rdot[1];
+    let gain = T::splat(1.0) - (f.vx * cg + f.vy * sg) * inv_speed;
+    let drift = (fdy * cg - fdx * sg) * inv_speed;
+    CourseRate { gain, drift, speed, inv_speed }
 }
 
 /// Inverse of eq. (16): the turn rate `u` that achieves the course rate `v`,
@@ -148,15 +171,29 @@ pub fn achieved_course_rate(theta: f64, truth: &FlowSample, u: f64) -> f64 {
 /// control finite; the caller counts every clip.
 #[inline]
 pub fn clip_estimated_flow(sample: &mut FlowSample, limit: f64) -> bool {
-    let speed = sample.velocity.norm();
-    if speed > limit {
-        let k = limit / speed;
-        sample.velocity *= k;
-        sample.jacobian *= k;
-        true
-    } else {
-        false
+    let mut lanes = Sample::from(*sample);
+    let clipped = clip_lanes(&mut lanes, limit);
+    *sample = lanes.into();
+    clipped
+}
+
+/// [`clip_estimated_flow`] in components, one lane or several ([`crate::lanes`]): the
+/// factor `limit / ‖f‖` where `‖f‖² > limit²`, else 1 (an exact no-op).
+#[inline(always)]
+pub(crate) fn clip_lanes<T: Real>(f: &mut Sample<T>, limit: f64) -> T::Mask {
+    let speed2 = f.vx * f.vx + f.vy * f.vy;
+    let clip = T::less(T::splat(limit * limit), speed2);
+    if !T::any(clip) {
+        return clip;
     }
+    let k = T::select(clip, T::splat(limit) / speed2.sqrt(), T::splat(1.0));
+    f.vx = f.vx * k;
+    f.vy = f.vy * k;
+    f.jxx = f.jxx * k;
+    f.jxy = f.jxy * k;
+    f.jyx = f.jyx * k;
+    f.jyy = f.jyy * k;
+    clip
 }
 
 #[cfg(test)]

@@ -12,12 +12,14 @@
 //! re-evaluated at every stage (continuous feedback, `Ω̂` held over the step). No step
 //! allocates.
 
+pub(crate) mod lanes;
+
 use crate::error::{Error, Result};
-use crate::flow::{FlowModel, Vec2};
+use crate::flow::{FlowModel, LaneFlow, RankineLanes, RankineVortex, Sample, Vec2};
 use crate::formation::{FormationControl, check_range};
+use crate::lanes::{Real, sin_cos};
 use crate::vehicle::{
-    VehicleState, clip_estimated_flow, course_rate_coefficients_with, inertial_velocity,
-    turn_rate_for_course_rate,
+    CourseRate, VehicleState, clip_estimated_flow, clip_lanes, course_rate_lanes, inertial_velocity,
 };
 use serde::{Deserialize, Serialize};
 
@@ -88,17 +90,19 @@ pub struct LoopCounters {
 /// Per-vehicle working memory of one vector-field evaluation.
 #[derive(Clone, Debug, Default)]
 struct Scratch {
-    pos: Vec<Vec2>,
+    pos: Vec<[f64; 2]>,
     /// `(cos θ, sin θ)` of every vehicle: computed once per evaluation, used by the estimated
     /// and the true velocity alike.
-    heading: Vec<Vec2>,
+    heading: Vec<[f64; 2]>,
     /// The true flow at every vehicle.
-    truth: Vec<Vec2>,
-    vel: Vec<Vec2>,
-    centres: Vec<Vec2>,
+    truth: Vec<[f64; 2]>,
+    vel: Vec<[f64; 2]>,
+    centres: Vec<[f64; 2]>,
     commands: Vec<f64>,
     gains: Vec<f64>,
     drifts: Vec<f64>,
+    speed: Vec<f64>,
+    inv_speed: Vec<f64>,
     saturated: Vec<bool>,
     clipped: Vec<bool>,
 }
@@ -106,14 +110,16 @@ struct Scratch {
 impl Scratch {
     fn new(n: usize) -> Self {
         Self {
-            pos: vec![Vec2::zeros(); n],
-            heading: vec![Vec2::zeros(); n],
-            truth: vec![Vec2::zeros(); n],
-            vel: vec![Vec2::zeros(); n],
-            centres: vec![Vec2::zeros(); n],
+            pos: vec![[0.0; 2]; n],
+            heading: vec![[0.0; 2]; n],
+            truth: vec![[0.0; 2]; n],
+            vel: vec![[0.0; 2]; n],
+            centres: vec![[0.0; 2]; n],
             commands: vec![0.0; n],
             gains: vec![0.0; n],
             drifts: vec![0.0; n],
+            speed: vec![0.0; n],
+            inv_speed: vec![0.0; n],
             saturated: vec![false; n],
             clipped: vec![false; n],
         }
@@ -143,6 +149,28 @@ pub struct ClosedLoop<F: FlowModel> {
     /// bit-identical).
     truth_at_states: Vec<Vec2>,
     truth_cached: bool,
+    /// The truth and the estimate prepared for the Rankine formulas when the model is a
+    /// lane flow ([`FlowModel::lane_flow`]): the field then calls them directly, as the
+    /// SIMD lanes do ([`lanes`]).
+    prepared: Option<Prepared>,
+}
+
+/// [`ClosedLoop::prepared`]: truth, estimate, and whether they share `r_max` and `μ`.
+#[derive(Clone, Copy, Debug)]
+struct Prepared {
+    truth: RankineLanes<f64>,
+    estimate: RankineLanes<f64>,
+    shared: bool,
+}
+
+impl Prepared {
+    fn of<F: FlowModel>(model: &F, truth: &[f64], estimate: &[f64]) -> Option<Self> {
+        (model.lane_flow() == Some(LaneFlow::Rankine)).then(|| Prepared {
+            truth: RankineLanes::of(truth),
+            estimate: RankineLanes::of(estimate),
+            shared: truth[0] == estimate[0] && truth[2] == estimate[2],
+        })
+    }
 }
 
 impl<F: FlowModel> ClosedLoop<F> {
@@ -179,6 +207,7 @@ impl<F: FlowModel> ClosedLoop<F> {
             ));
         }
         let blank = vec![VehicleState::default(); n];
+        let prepared = Prepared::of(&model, &truth, &estimate);
         Ok(Self {
             model,
             truth,
@@ -193,6 +222,7 @@ impl<F: FlowModel> ClosedLoop<F> {
             scratch: Scratch::new(n),
             truth_at_states: vec![Vec2::zeros(); n],
             truth_cached: false,
+            prepared,
             states,
         })
     }
@@ -242,6 +272,7 @@ impl<F: FlowModel> ClosedLoop<F> {
     pub fn set_estimate(&mut self, estimate: &[f64]) -> Result<()> {
         self.model.validate(estimate).map_err(|e| e.in_field("estimate"))?;
         self.estimate.copy_from_slice(estimate);
+        self.prepared = Prepared::of(&self.model, &self.truth, &self.estimate);
         Ok(())
     }
 
@@ -251,6 +282,7 @@ impl<F: FlowModel> ClosedLoop<F> {
     pub fn set_truth(&mut self, truth: &[f64]) -> Result<()> {
         self.model.validate(truth).map_err(|e| e.in_field("flow"))?;
         self.truth.copy_from_slice(truth);
+        self.prepared = Prepared::of(&self.model, &self.truth, &self.estimate);
         self.truth_cached = false;
         Ok(())
     }
@@ -296,9 +328,9 @@ impl<F: FlowModel> ClosedLoop<F> {
                 let [k1, k2, k3, k4] = &self.stages;
                 for k in 0..n {
                     let s = &mut self.states[k];
-                    s.x += h / 6.0 * (k1[k].x + 2.0 * k2[k].x + 2.0 * k3[k].x + k4[k].x);
-                    s.y += h / 6.0 * (k1[k].y + 2.0 * k2[k].y + 2.0 * k3[k].y + k4[k].y);
-                    s.theta += h / 6.0 * (k1[k].theta + 2.0 * k2[k].theta + 2.0 * k3[k].theta + k4[k].theta);
+                    s.x = rk4_combine(s.x, h, k1[k].x, k2[k].x, k3[k].x, k4[k].x);
+                    s.y = rk4_combine(s.y, h, k1[k].y, k2[k].y, k3[k].y, k4[k].y);
+                    s.theta = rk4_combine(s.theta, h, k1[k].theta, k2[k].theta, k3[k].theta, k4[k].theta);
                 }
             }
         }
@@ -315,10 +347,13 @@ impl<F: FlowModel> ClosedLoop<F> {
     /// Evaluates the vector field at `self.states` (or `self.probe` when `at_probe`) into
     /// `self.stages[stage]`.
     fn eval_into(&mut self, stage: usize, at_probe: bool) {
-        let Self { model, truth, estimate, control, dynamics, states, stages, probe, scratch, .. } = self;
+        let Self {
+            model, truth, estimate, control, dynamics, states, stages, probe, scratch, prepared, ..
+        } = self;
         let at = if at_probe { &*probe } else { &*states };
         let cached = (!at_probe && self.truth_cached).then_some(&self.truth_at_states[..]);
-        closed_loop_field(model, truth, estimate, control, dynamics, at, cached, scratch, &mut stages[stage]);
+        let flow = FieldFlow { model, truth, estimate, prepared: prepared.as_ref() };
+        closed_loop_field(&flow, control, dynamics, at, cached, scratch, &mut stages[stage]);
     }
 
     /// Circle centres (26) of all vehicles at the current state, computed like the
@@ -356,7 +391,13 @@ impl<F: FlowModel> ClosedLoop<F> {
     /// evaluation of their own. Bit-identical to `true_flow_into` followed by `step`.
     pub fn measure_true_flow(&mut self, out: &mut [f64]) {
         for (k, s) in self.states.iter().enumerate() {
-            let f = self.model.velocity(&self.truth, s.position());
+            let f = match &self.prepared {
+                Some(p) => {
+                    let scale = RankineVortex::scale(&p.truth, s.x, s.y);
+                    Vec2::new(-scale * s.y, scale * s.x)
+                }
+                None => self.model.velocity(&self.truth, s.position()),
+            };
             self.truth_at_states[k] = f;
             out[2 * k] = f.x;
             out[2 * k + 1] = f.y;
@@ -377,11 +418,9 @@ pub fn flow_at<F: FlowModel + ?Sized>(model: &F, omega: &[f64], states: &[Vehicl
 /// The closed-loop vector field of eq. (1) at `states` (steps 1-5 of the module docs),
 /// written into `out`; saturation and clip flags are OR-ed into the scratch flags.
 /// `truth_flow`, when given, is the true flow at `states` (computed by the same call).
-#[allow(clippy::too_many_arguments)]
+/// The arithmetic is that of the SIMD lanes ([`lanes`]), one lane wide.
 fn closed_loop_field<F: FlowModel>(
-    model: &F,
-    truth: &[f64],
-    estimate: &[f64],
+    flow: &FieldFlow<'_, F>,
     control: &FormationControl,
     dynamics: &DynamicsConfig,
     states: &[VehicleState],
@@ -390,39 +429,111 @@ fn closed_loop_field<F: FlowModel>(
     out: &mut [VehicleState],
 ) {
     for (k, s) in states.iter().enumerate() {
-        let r = s.position();
         // The truth's flow at r with the estimate's sample (shared work where the model
         // allows, bit-identical), unless the step's first stage already has it.
-        let (mut est, f) = match truth_flow {
-            Some(flow) => (model.sample(estimate, r), flow[k]),
-            None => model.sample_and_velocity(estimate, truth, r),
-        };
+        let (est, f) = flow.pair(s, truth_flow.map(|t| t[k]));
+        let t = vehicle_terms(s.theta, est, dynamics.max_estimated_flow);
+        scratch.clipped[k] |= t.clipped;
         scratch.truth[k] = f;
-        scratch.clipped[k] |= clip_estimated_flow(&mut est, dynamics.max_estimated_flow);
-        let heading = s.heading();
-        // Eqs. (12)-(13) with the estimated flow (`inertial_velocity`, sharing `heading`).
-        let vel = heading + est.velocity;
-        let (gain, drift) = course_rate_coefficients_with(vel, &est.velocity, &est.jacobian);
-        scratch.pos[k] = r;
-        scratch.heading[k] = heading;
-        scratch.vel[k] = vel;
-        scratch.gains[k] = gain;
-        scratch.drifts[k] = drift;
+        scratch.pos[k] = [s.x, s.y];
+        scratch.heading[k] = t.heading;
+        scratch.vel[k] = t.vel;
+        scratch.gains[k] = t.course.gain;
+        scratch.drifts[k] = t.course.drift;
+        scratch.speed[k] = t.course.speed;
+        scratch.inv_speed[k] = t.course.inv_speed;
     }
-    control.course_rate_commands(&scratch.pos, &scratch.vel, &mut scratch.centres, &mut scratch.commands);
+    control.commands_lanes(
+        control.rho,
+        control.omega0,
+        &scratch.pos,
+        &scratch.vel,
+        &scratch.speed,
+        &scratch.inv_speed,
+        &mut scratch.centres,
+        &mut scratch.commands,
+    );
     let limit = dynamics.turn_rate_limit;
     for (k, o) in out.iter_mut().enumerate().take(states.len()) {
-        let u = turn_rate_for_course_rate(scratch.commands[k], scratch.gains[k], scratch.drifts[k]);
-        let u = if u.abs() > limit {
-            scratch.saturated[k] = true;
-            limit.copysign(u)
-        } else {
-            u
-        };
-        let f = scratch.truth[k];
-        let h = scratch.heading[k];
-        *o = VehicleState { x: h.x + f.x, y: h.y + f.y, theta: u };
+        let (u, saturated) = turn_rate(scratch.commands[k], scratch.gains[k], scratch.drifts[k], limit);
+        scratch.saturated[k] |= saturated;
+        let [x, y] = derivative_xy(scratch.heading[k], scratch.truth[k]);
+        *o = VehicleState { x, y, theta: u };
     }
+}
+
+/// The flows of one field evaluation: the model's methods, or the prepared Rankine
+/// formulas of a lane flow.
+struct FieldFlow<'a, F> {
+    model: &'a F,
+    truth: &'a [f64],
+    estimate: &'a [f64],
+    prepared: Option<&'a Prepared>,
+}
+
+impl<F: FlowModel> FieldFlow<'_, F> {
+    /// The estimate's sample and the truth's velocity at the vehicle `s` (`truth` when
+    /// already known).
+    #[inline]
+    fn pair(&self, s: &VehicleState, truth: Option<Vec2>) -> (Sample<f64>, [f64; 2]) {
+        match (self.prepared, truth) {
+            (Some(p), Some(f)) => (RankineVortex::sample_lanes(&p.estimate, s.x, s.y), [f.x, f.y]),
+            (Some(p), None) => RankineVortex::pair_lanes(&p.estimate, &p.truth, s.x, s.y, p.shared),
+            (None, Some(f)) => (Sample::from(self.model.sample(self.estimate, s.position())), [f.x, f.y]),
+            (None, None) => {
+                let (est, f) = self.model.sample_and_velocity(self.estimate, self.truth, s.position());
+                (Sample::from(est), [f.x, f.y])
+            }
+        }
+    }
+}
+
+/// One vehicle's part of the vector field before the controller (steps 1-2 and the
+/// coefficients of step 4), one lane or several.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct VehicleTerms<T: Real> {
+    /// `(cos θ, sin θ)`.
+    pub heading: [T; 2],
+    /// Estimated inertial velocity `ṙ̂` (eqs. 12-13).
+    pub vel: [T; 2],
+    /// Coefficients of eq. (16) and the speed `‖ṙ̂‖`.
+    pub course: CourseRate<T>,
+    /// Whether the estimated flow was clipped.
+    pub clipped: T::Mask,
+}
+
+/// Steps 1-2 of the module docs and eq. (16)'s coefficients for one vehicle of heading
+/// `theta` in the estimated flow `est` (clipped below `max_flow`), one lane or several.
+#[inline(always)]
+pub(crate) fn vehicle_terms<T: Real>(theta: T, mut est: Sample<T>, max_flow: f64) -> VehicleTerms<T> {
+    let clipped = clip_lanes(&mut est, max_flow);
+    let (s, c) = sin_cos(theta);
+    let vel = [c + est.vx, s + est.vy];
+    let course = course_rate_lanes(vel, &est);
+    VehicleTerms { heading: [c, s], vel, course, clipped }
+}
+
+/// Step 4: the turn rate `u = (v − drift) / gain` for the course-rate command `v`,
+/// saturated at `±limit`; and whether it was.
+#[inline(always)]
+pub(crate) fn turn_rate<T: Real>(v: T, gain: T, drift: T, limit: f64) -> (T, T::Mask) {
+    let u = (v - drift) / gain;
+    let saturated = T::less(T::splat(limit), u.abs());
+    let capped = T::select(T::less(u, T::splat(0.0)), T::splat(-limit), T::splat(limit));
+    (T::select(saturated, capped, u), saturated)
+}
+
+/// Step 5, position part: `(cos θ + f_x, sin θ + f_y)` with the true flow `f`.
+#[inline(always)]
+pub(crate) fn derivative_xy<T: Real>(heading: [T; 2], f: [T; 2]) -> [T; 2] {
+    [heading[0] + f[0], heading[1] + f[1]]
+}
+
+/// RK4's update of one coordinate: `s + h/6 (k₁ + 2k₂ + 2k₃ + k₄)`.
+#[inline(always)]
+pub(crate) fn rk4_combine<T: Real>(s: T, h: f64, k1: T, k2: T, k3: T, k4: T) -> T {
+    let two = T::splat(2.0);
+    s + T::splat(h / 6.0) * (k1 + two * k2 + two * k3 + k4)
 }
 
 /// Wraps an angle into `[−π, π)`.

@@ -1,0 +1,383 @@
+//! Up to four closed loops (1) stepped together, one per SIMD lane ([`crate::lanes`]): the
+//! gramian's perturbed runs, which share the vehicles' count, the controller's law, gain and
+//! informed flags and the integration settings, and differ in their truth `Ω`, estimate
+//! `Ω̂` and formation `(ρ, ω₀)`.
+//!
+//! Every formula is the generic one the scalar [`ClosedLoop`] calls, in the same order
+//! (vector field, RK4 or Euler, angle wrap, the cached true flow of the first stage), so
+//! lane `i` carries the bits of loop `i` stepped on its own; the tests check it.
+
+use super::{
+    ClosedLoop, DynamicsConfig, Integrator, derivative_xy, rk4_combine, turn_rate, vehicle_terms, wrap_angle,
+};
+use crate::flow::{FlowModel, LaneFlow, RankineLanes, RankineVortex};
+use crate::formation::FormationControl;
+use crate::lanes::{Lanes, Real, SimdKernel, with_simd};
+
+/// Width of a lane group.
+pub(crate) const LANES: usize = 8;
+
+/// One number per lane.
+type F4 = Lanes<LANES>;
+
+/// Vehicle states of every lane, one vector per coordinate.
+#[derive(Clone)]
+struct States {
+    x: Vec<F4>,
+    y: Vec<F4>,
+    th: Vec<F4>,
+}
+
+impl States {
+    fn new(n: usize) -> Self {
+        Self { x: vec![F4::splat(0.0); n], y: vec![F4::splat(0.0); n], th: vec![F4::splat(0.0); n] }
+    }
+}
+
+/// Up to [`LANES`] Rankine closed loops of `n` vehicles each, in lanes (padding lanes repeat
+/// the last loop).
+struct LaneLoops<'a> {
+    control: &'a FormationControl,
+    dynamics: DynamicsConfig,
+    truth: RankineLanes<F4>,
+    estimate: RankineLanes<F4>,
+    /// Whether every lane's truth and estimate share `r_max` and `μ` (one profile each).
+    shared: bool,
+    rho: F4,
+    omega0: F4,
+    states: States,
+    stages: [States; 4],
+    probe: States,
+    /// The true flow at `states` when `cached`, for the next step's first stage.
+    truth_at: Vec<[F4; 2]>,
+    cached: bool,
+    pos: Vec<[F4; 2]>,
+    heading: Vec<[F4; 2]>,
+    flow: Vec<[F4; 2]>,
+    vel: Vec<[F4; 2]>,
+    centres: Vec<[F4; 2]>,
+    commands: Vec<F4>,
+    gains: Vec<F4>,
+    drifts: Vec<F4>,
+    speed: Vec<F4>,
+    inv_speed: Vec<F4>,
+}
+
+/// Whether `loops` can share lanes: at most [`LANES`] of them, at least one, all of a lane
+/// flow, the same number of vehicles, integration settings and controller (law, gain,
+/// informed flags).
+fn compatible<F: FlowModel>(loops: &[ClosedLoop<F>]) -> bool {
+    let Some(first) = loops.first() else { return false };
+    loops.len() <= LANES
+        && loops.iter().all(|l| {
+            l.model.lane_flow() == Some(LaneFlow::Rankine)
+                && l.states.len() == first.states.len()
+                && l.dynamics == first.dynamics
+                && l.control.gain.to_bits() == first.control.gain.to_bits()
+                && l.control.controller == first.control.controller
+                && l.control.informed == first.control.informed
+                && l.truth_cached == first.truth_cached
+        })
+}
+
+impl<'a> LaneLoops<'a> {
+    /// The loops' current state in lanes (`compatible(loops)` must hold).
+    fn gather<F: FlowModel>(loops: &'a [ClosedLoop<F>]) -> Self {
+        let first = &loops[0];
+        let n = first.states.len();
+        let lane = |i: usize| &loops[i.min(loops.len() - 1)];
+        let param = |get: &dyn Fn(&ClosedLoop<F>) -> f64| F4::from_fn(|i| get(lane(i)));
+        let truth =
+            RankineLanes::new([param(&|l| l.truth[0]), param(&|l| l.truth[1]), param(&|l| l.truth[2])]);
+        let estimate = RankineLanes::new([
+            param(&|l| l.estimate[0]),
+            param(&|l| l.estimate[1]),
+            param(&|l| l.estimate[2]),
+        ]);
+        let shared = loops.iter().all(|l| l.truth[0] == l.estimate[0] && l.truth[2] == l.estimate[2]);
+        let mut states = States::new(n);
+        for k in 0..n {
+            states.x[k] = F4::from_fn(|i| lane(i).states[k].x);
+            states.y[k] = F4::from_fn(|i| lane(i).states[k].y);
+            states.th[k] = F4::from_fn(|i| lane(i).states[k].theta);
+        }
+        let truth_at = (0..n)
+            .map(|k| {
+                let f = |c: usize| F4::from_fn(|i| lane(i).truth_at_states[k][c]);
+                [f(0), f(1)]
+            })
+            .collect();
+        let zero2 = vec![[F4::splat(0.0); 2]; n];
+        Self {
+            control: &first.control,
+            dynamics: first.dynamics,
+            truth,
+            estimate,
+            shared,
+            rho: param(&|l| l.control.rho),
+            omega0: param(&|l| l.control.omega0),
+            states,
+            stages: [States::new(n), States::new(n), States::new(n), States::new(n)],
+            probe: States::new(n),
+            truth_at,
+            cached: first.truth_cached,
+            pos: zero2.clone(),
+            heading: zero2.clone(),
+            flow: zero2.clone(),
+            vel: zero2.clone(),
+            centres: zero2,
+            commands: vec![F4::splat(0.0); n],
+            gains: vec![F4::splat(0.0); n],
+            drifts: vec![F4::splat(0.0); n],
+            speed: vec![F4::splat(0.0); n],
+            inv_speed: vec![F4::splat(0.0); n],
+        }
+    }
+
+    /// [`ClosedLoop::measure_true_flow`] of every lane: eq. (22) into
+    /// `out[lane][at..at + 2N]`, kept for the next step.
+    #[inline(always)]
+    fn measure_true_flow(&mut self, out: &mut [Vec<f64>], at: usize) {
+        for k in 0..self.states.x.len() {
+            let (x, y) = (self.states.x[k], self.states.y[k]);
+            let s = RankineVortex::scale(&self.truth, x, y);
+            let f = [-s * y, s * x];
+            self.truth_at[k] = f;
+            for (i, o) in out.iter_mut().enumerate() {
+                o[at + 2 * k] = f[0].0[i];
+                o[at + 2 * k + 1] = f[1].0[i];
+            }
+        }
+        self.cached = true;
+    }
+
+    /// [`ClosedLoop::step`] of every lane.
+    #[inline(always)]
+    fn step(&mut self) {
+        let h = self.dynamics.dt;
+        let n = self.states.x.len();
+        match self.dynamics.integrator {
+            Integrator::Euler => {
+                self.field(0, false);
+                let k1 = &self.stages[0];
+                for k in 0..n {
+                    let hs = F4::splat(h);
+                    self.states.x[k] = self.states.x[k] + hs * k1.x[k];
+                    self.states.y[k] = self.states.y[k] + hs * k1.y[k];
+                    self.states.th[k] = self.states.th[k] + hs * k1.th[k];
+                }
+            }
+            Integrator::Rk4 => {
+                self.field(0, false);
+                for (stage, frac) in [(1, 0.5), (2, 0.5), (3, 1.0)] {
+                    let fh = F4::splat(frac * h);
+                    for k in 0..n {
+                        let d = &self.stages[stage - 1];
+                        self.probe.x[k] = self.states.x[k] + fh * d.x[k];
+                        self.probe.y[k] = self.states.y[k] + fh * d.y[k];
+                        self.probe.th[k] = self.states.th[k] + fh * d.th[k];
+                    }
+                    self.field(stage, true);
+                }
+                let [k1, k2, k3, k4] = &self.stages;
+                for k in 0..n {
+                    let s = &mut self.states;
+                    s.x[k] = rk4_combine(s.x[k], h, k1.x[k], k2.x[k], k3.x[k], k4.x[k]);
+                    s.y[k] = rk4_combine(s.y[k], h, k1.y[k], k2.y[k], k3.y[k], k4.y[k]);
+                    s.th[k] = rk4_combine(s.th[k], h, k1.th[k], k2.th[k], k3.th[k], k4.th[k]);
+                }
+            }
+        }
+        use std::f64::consts::PI;
+        for th in &mut self.states.th {
+            let outside = F4::or(th.less(F4::splat(-PI)), F4::less_eq(F4::splat(PI), *th));
+            if F4::any(outside) {
+                *th = F4::from_fn(|i| wrap_angle(th.0[i]));
+            }
+        }
+        self.cached = false;
+    }
+
+    /// The vector field at the states (or the probe) into `stages[stage]`, as
+    /// `closed_loop_field`.
+    #[inline(always)]
+    fn field(&mut self, stage: usize, at_probe: bool) {
+        let n = self.states.x.len();
+        let use_cache = !at_probe && self.cached;
+        let max_flow = self.dynamics.max_estimated_flow;
+        for k in 0..n {
+            let at = if at_probe { &self.probe } else { &self.states };
+            let (x, y, th) = (at.x[k], at.y[k], at.th[k]);
+            let (est, f) = if use_cache {
+                (RankineVortex::sample_lanes(&self.estimate, x, y), self.truth_at[k])
+            } else {
+                RankineVortex::pair_lanes(&self.estimate, &self.truth, x, y, self.shared)
+            };
+            let t = vehicle_terms(th, est, max_flow);
+            self.flow[k] = f;
+            self.pos[k] = [x, y];
+            self.heading[k] = t.heading;
+            self.vel[k] = t.vel;
+            self.gains[k] = t.course.gain;
+            self.drifts[k] = t.course.drift;
+            self.speed[k] = t.course.speed;
+            self.inv_speed[k] = t.course.inv_speed;
+        }
+        self.control.commands_lanes(
+            self.rho,
+            self.omega0,
+            &self.pos,
+            &self.vel,
+            &self.speed,
+            &self.inv_speed,
+            &mut self.centres,
+            &mut self.commands,
+        );
+        let limit = self.dynamics.turn_rate_limit;
+        let out = &mut self.stages[stage];
+        for k in 0..n {
+            let (u, _) = turn_rate(self.commands[k], self.gains[k], self.drifts[k], limit);
+            let [dx, dy] = derivative_xy(self.heading[k], self.flow[k]);
+            out.x[k] = dx;
+            out.y[k] = dy;
+            out.th[k] = u;
+        }
+    }
+}
+
+/// The outputs (eq. 22, `2N` per grid point, time-major) of every loop at
+/// `t = 0, 1, …, steps`, each loop's as [`ClosedLoop::measure_true_flow`] then
+/// [`ClosedLoop::step`] give them on its own, bit for bit; `None` when the loops cannot
+/// share lanes (`compatible`). The loops themselves are not advanced.
+pub(crate) fn trajectories<F: FlowModel>(loops: &[ClosedLoop<F>], steps: usize) -> Option<Vec<Vec<f64>>> {
+    if !compatible(loops) {
+        return None;
+    }
+    let p = 2 * loops[0].states.len();
+    let mut out: Vec<Vec<f64>> = loops.iter().map(|_| vec![0.0; (steps + 1) * p]).collect();
+    with_simd(Simulate { lanes: LaneLoops::gather(loops), out: &mut out, steps, p });
+    Some(out)
+}
+
+/// The loop of [`trajectories`], as a [`SimdKernel`] (compiled for AVX2 where available).
+struct Simulate<'a, 'b> {
+    lanes: LaneLoops<'a>,
+    out: &'b mut [Vec<f64>],
+    steps: usize,
+    p: usize,
+}
+
+impl SimdKernel for Simulate<'_, '_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(mut self) {
+        for t in 0..=self.steps {
+            if t > 0 {
+                self.lanes.step();
+            }
+            self.lanes.measure_true_flow(self.out, t * self.p);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::closed_loop::Integrator;
+    use crate::flow::{AnyFlow, RankineVortex};
+    use crate::formation::{ControlConfig, Controller, FormationConfig};
+    use crate::vehicle::VehicleState;
+    use rand::{RngExt, SeedableRng};
+
+    /// A loop of `n` vehicles with random states near the vortex, truth and estimate.
+    fn random_loop(
+        rng: &mut crate::Rng,
+        n: usize,
+        control: &ControlConfig,
+        dynamics: DynamicsConfig,
+    ) -> ClosedLoop<AnyFlow> {
+        let truth =
+            vec![rng.random_range(10.0..50.0), rng.random_range(0.1..0.9), rng.random_range(0.0..1.5)];
+        // Half the loops estimate the truth's r_max and μ (the shared profile), some an
+        // estimate faster than the clip limit.
+        let estimate = if rng.random::<bool>() {
+            vec![truth[0], rng.random_range(0.1..0.99), truth[2]]
+        } else {
+            vec![rng.random_range(10.0..50.0), rng.random_range(0.1..0.99), rng.random_range(0.0..1.5)]
+        };
+        let formation = FormationConfig {
+            rho: rng.random_range(0.0..80.0),
+            radius: rng.random_range(5.0..40.0),
+            control: control.clone(),
+        };
+        let ctl = FormationControl::new(&formation, n).unwrap();
+        let states = (0..n)
+            .map(|_| {
+                VehicleState::new(
+                    rng.random_range(-90.0..90.0),
+                    rng.random_range(-90.0..90.0),
+                    rng.random_range(-3.1..3.1),
+                )
+            })
+            .collect();
+        ClosedLoop::new(AnyFlow::Rankine(RankineVortex), truth, estimate, ctl, dynamics, states).unwrap()
+    }
+
+    fn scalar_trajectory(mut l: ClosedLoop<AnyFlow>, steps: usize) -> Vec<f64> {
+        let p = 2 * l.n_vehicles();
+        let mut out = vec![0.0; (steps + 1) * p];
+        for (t, y) in out.chunks_exact_mut(p).enumerate() {
+            if t > 0 {
+                l.step();
+            }
+            l.measure_true_flow(y);
+        }
+        out
+    }
+
+    /// 1 to 4 loops in lanes give every loop's own trajectory bit for bit: both laws (mixed
+    /// informed flags), RK4 and Euler, a binding turn-rate limit, clipped estimates, shared
+    /// and separate profiles, vehicles inside and outside the core, angle wraps.
+    #[test]
+    fn lanes_are_bit_identical_to_loops_stepped_alone() {
+        let mut rng = crate::Rng::seed_from_u64(11);
+        let mut checked = 0;
+        for case in 0..24 {
+            let n = 1 + case % 5;
+            let controller = if case % 2 == 0 { Controller::Theorem2 } else { Controller::Theorem1 };
+            let informed = (case % 3 == 0).then(|| (0..n).map(|k| k % 2 == 0).collect());
+            let control = ControlConfig { controller, informed, ..Default::default() };
+            let dynamics = DynamicsConfig {
+                integrator: if case % 4 == 3 { Integrator::Euler } else { Integrator::Rk4 },
+                turn_rate_limit: if case % 3 == 1 { 0.3 } else { 5.0 },
+                ..Default::default()
+            };
+            let count = 1 + case % LANES;
+            let loops: Vec<_> = (0..count).map(|_| random_loop(&mut rng, n, &control, dynamics)).collect();
+            let steps = 300;
+            let got = trajectories(&loops, steps).expect("compatible loops");
+            for (i, l) in loops.into_iter().enumerate() {
+                let want = scalar_trajectory(l, steps);
+                let same = got[i].iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "case {case}, lane {i} of {count}");
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, (0..24).map(|c| 1 + c % LANES).sum::<usize>());
+    }
+
+    #[test]
+    fn loops_that_cannot_share_lanes_are_refused() {
+        let mut rng = crate::Rng::seed_from_u64(12);
+        let control = ControlConfig::default();
+        let d = DynamicsConfig::default();
+        let a = random_loop(&mut rng, 3, &control, d);
+        let b = random_loop(&mut rng, 2, &control, d);
+        assert!(trajectories(&[a.clone(), b], 3).is_none(), "different N");
+        let c = random_loop(&mut rng, 3, &control, DynamicsConfig { dt: 0.05, ..d });
+        assert!(trajectories(&[a.clone(), c], 3).is_none(), "different dt");
+        assert!(trajectories(&vec![a.clone(); LANES + 1], 3).is_none(), "more than LANES");
+        assert!(trajectories::<AnyFlow>(&[], 3).is_none(), "none");
+        assert!(trajectories(&[a], 3).is_some());
+    }
+}
