@@ -8,7 +8,7 @@
 
 use crate::error::{Error, Result};
 use crate::flow::Vec2;
-use crate::lanes::Real;
+use crate::lanes::{Lanes, Real};
 use serde::{Deserialize, Serialize};
 
 /// Turning direction of the circles, the sign of `ω₀`.
@@ -267,22 +267,65 @@ impl FormationControl {
             my = my + c[1];
         }
         let nf = T::splat(n as f64);
-        let (mx, my) = (mx / nf, my / nf);
-        let (zero, one, gain) = (T::splat(0.0), T::splat(1.0), T::splat(self.gain));
+        let mean = [mx / nf, my / nf];
         for k in 0..n {
-            let (c, v, s) = (centres[k], vel[k], speed[k]);
-            // (1 − ρ/‖c‖)(ṙ·r) = ṙ·c − ρ ṙ·ĉ, 0 at c = 0.
-            let norm = (c[0] * c[0] + c[1] * c[1]).sqrt();
-            let along = v[0] * c[0] + v[1] * c[1];
-            let radial = T::select(T::less(zero, norm), along - rho * along * (one / norm), zero);
-            let x = match self.controller {
-                Controller::Theorem1 => radial,
-                Controller::Theorem2 => {
-                    v[0] * (c[0] - mx) + v[1] * (c[1] - my) + T::splat(self.informed[k]) * radial
-                }
-            };
-            out[k] = omega0 * s * (one + gain * x);
+            out[k] =
+                self.command(centres[k], vel[k], speed[k], rho, omega0, mean, T::splat(self.informed[k]));
         }
+    }
+
+    /// Eq. (28) or (33) for one vehicle (one lane or several) from its centre `c`,
+    /// velocity `v`, speed `s`, the formation's `ρ`, `ω₀`, the mean centre and its informed
+    /// flag.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn command<T: Real>(
+        &self,
+        c: [T; 2],
+        v: [T; 2],
+        s: T,
+        rho: T,
+        omega0: T,
+        mean: [T; 2],
+        informed: T,
+    ) -> T {
+        let (zero, one, gain) = (T::splat(0.0), T::splat(1.0), T::splat(self.gain));
+        // (1 − ρ/‖c‖)(ṙ·r) = ṙ·c − ρ ṙ·ĉ, 0 at c = 0.
+        let norm = (c[0] * c[0] + c[1] * c[1]).sqrt();
+        let along = v[0] * c[0] + v[1] * c[1];
+        let radial = T::select(T::less(zero, norm), along - rho * along * (one / norm), zero);
+        let x = match self.controller {
+            Controller::Theorem1 => radial,
+            Controller::Theorem2 => v[0] * (c[0] - mean[0]) + v[1] * (c[1] - mean[1]) + informed * radial,
+        };
+        omega0 * s * (one + gain * x)
+    }
+
+    /// [`FormationControl::commands_lanes`] with the vehicles in lanes: lane `k < n` is
+    /// vehicle `k` (lanes `≥ n` are ignored), `ρ`, `ω₀` this controller's. The mean centre
+    /// is summed lane by lane in vehicle order, so every lane carries the bits of
+    /// `commands_lanes` at one lane. Returns the commands and the centres.
+    #[inline(always)]
+    pub(crate) fn commands_vehicle_lanes<const W: usize>(
+        &self,
+        n: usize,
+        pos: [Lanes<W>; 2],
+        vel: [Lanes<W>; 2],
+        speed: Lanes<W>,
+        inv_speed: Lanes<W>,
+        informed: Lanes<W>,
+    ) -> (Lanes<W>, [Lanes<W>; 2]) {
+        let s = Lanes::<W>::splat;
+        let inv_omega0 = 1.0 / self.omega0;
+        let c = centre_lanes(pos, vel, inv_speed * s(inv_omega0));
+        let (mut mx, mut my) = (0.0, 0.0);
+        for k in 0..n {
+            mx += c[0].0[k];
+            my += c[1].0[k];
+        }
+        let nf = n as f64;
+        let mean = [s(mx / nf), s(my / nf)];
+        (self.command(c, vel, speed, s(self.rho), s(self.omega0), mean, informed), c)
     }
 
     /// The Lyapunov function of the active control law: eq. (29) for Theorem 1, eq. (32)

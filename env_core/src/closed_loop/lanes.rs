@@ -1,11 +1,14 @@
-//! Up to four closed loops (1) stepped together, one per SIMD lane ([`crate::lanes`]): the
-//! gramian's perturbed runs, which share the vehicles' count, the controller's law, gain and
-//! informed flags and the integration settings, and differ in their truth `Ω`, estimate
-//! `Ω̂` and formation `(ρ, ω₀)`.
+//! Two uses of SIMD lanes ([`crate::lanes`]) in the closed loop (1):
+//! - one loop's vehicles, one per lane ([`step_vehicles`]): the env's own loop, every step;
+//! - up to [`LANES`] loops stepped together, one per lane ([`trajectories`]): the gramian's
+//!   perturbed runs, which share the vehicles' count, the controller's law, gain and
+//!   informed flags and the integration settings, and differ in their truth `Ω`, estimate
+//!   `Ω̂` and formation `(ρ, ω₀)`.
 //!
-//! Every formula is the generic one the scalar [`ClosedLoop`] calls, in the same order
-//! (vector field, RK4 or Euler, angle wrap, the cached true flow of the first stage), so
-//! lane `i` carries the bits of loop `i` stepped on its own; the tests check it.
+//! Every formula is the generic one the vehicle-by-vehicle [`ClosedLoop`] step calls, in the
+//! same order (vector field, RK4 or Euler, angle wrap, the cached true flow of the first
+//! stage, the mean centre summed in vehicle order), so every lane carries the bits of that
+//! step; the tests check it.
 
 use super::{
     ClosedLoop, DynamicsConfig, Integrator, derivative_xy, rk4_combine, turn_rate, vehicle_terms, wrap_angle,
@@ -61,6 +64,134 @@ struct LaneLoops<'a> {
     drifts: Vec<F4>,
     speed: Vec<F4>,
     inv_speed: Vec<F4>,
+}
+
+/// Most vehicles of one loop [`step_vehicles`] takes (one AVX2 register pair).
+pub(crate) const VEHICLE_LANES: usize = 8;
+
+/// One number per vehicle.
+type V = Lanes<VEHICLE_LANES>;
+
+/// [`ClosedLoop::step`] of a lane-flow loop (`prepared` set) of at most
+/// [`VEHICLE_LANES`] vehicles, the vehicles in lanes (padding lanes repeat the last
+/// vehicle and are ignored): states, counters and time as the vehicle-by-vehicle step.
+pub(super) fn step_vehicles<F: FlowModel>(l: &mut ClosedLoop<F>) {
+    with_simd(StepVehicles(l));
+}
+
+struct StepVehicles<'a, F: FlowModel>(&'a mut ClosedLoop<F>);
+
+/// A vehicle field evaluation: `(ẋ, ẏ, θ̇)` per lane, and the saturation and clip masks.
+type Field = ([V; 3], <V as Real>::Mask, <V as Real>::Mask);
+
+/// An RK4 probe state `s + fh · k`.
+#[inline(always)]
+fn probe(s: [V; 3], k: &[V; 3], fh: f64) -> [V; 3] {
+    let fh = V::splat(fh);
+    [s[0] + fh * k[0], s[1] + fh * k[1], s[2] + fh * k[2]]
+}
+
+/// What [`step_vehicles`]' field evaluations share.
+struct VehicleField<'a> {
+    truth: RankineLanes<V>,
+    estimate: RankineLanes<V>,
+    shared: bool,
+    informed: V,
+    n: usize,
+    control: &'a FormationControl,
+    dynamics: DynamicsConfig,
+}
+
+impl VehicleField<'_> {
+    /// The vector field at `(x, y, θ)` per lane, `f` the true flow there when known.
+    #[inline(always)]
+    fn eval(&self, x: V, y: V, th: V, f: Option<[V; 2]>) -> Field {
+        let (est, f) = match f {
+            Some(f) => (RankineVortex::sample_lanes(&self.estimate, x, y), f),
+            None => RankineVortex::pair_lanes(&self.estimate, &self.truth, x, y, self.shared),
+        };
+        let t = vehicle_terms(th, est, self.dynamics.max_estimated_flow);
+        let (v, _) = self.control.commands_vehicle_lanes(
+            self.n,
+            [x, y],
+            t.vel,
+            t.course.speed,
+            t.course.inv_speed,
+            self.informed,
+        );
+        let (u, saturated) = turn_rate(v, t.course.gain, t.course.drift, self.dynamics.turn_rate_limit);
+        let [dx, dy] = derivative_xy(t.heading, f);
+        ([dx, dy, u], saturated, t.clipped)
+    }
+}
+
+impl<F: FlowModel> SimdKernel for StepVehicles<'_, F> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let l = self.0;
+        let n = l.states.len();
+        let last = n - 1;
+        let prep = l.prepared.expect("step_vehicles needs a lane flow");
+        let splat = |p: &RankineLanes<f64>| RankineLanes::<V> {
+            r_max2: V::splat(p.r_max2),
+            v_max: V::splat(p.v_max),
+            mu: V::splat(p.mu),
+            mu1: V::splat(p.mu1),
+            core: V::splat(p.core),
+            ln_r: V::splat(p.ln_r),
+        };
+        let (truth, estimate, shared) = (splat(&prep.truth), splat(&prep.estimate), prep.shared);
+        let informed = V::from_fn(|k| l.control.informed[k.min(last)]);
+        let gather = |f: &dyn Fn(usize) -> f64| V::from_fn(|k| f(k.min(last)));
+        let x = gather(&|k| l.states[k].x);
+        let y = gather(&|k| l.states[k].y);
+        let th = gather(&|k| l.states[k].theta);
+        let cached = l
+            .truth_cached
+            .then(|| [gather(&|k| l.truth_at_states[k].x), gather(&|k| l.truth_at_states[k].y)]);
+        let (control, dynamics) = (&l.control, l.dynamics);
+        let ctx = VehicleField { truth, estimate, shared, informed, n, control, dynamics };
+        let h = dynamics.dt;
+        let (x, y, mut th, saturated, clipped) = match dynamics.integrator {
+            Integrator::Euler => {
+                let ([dx, dy, du], sat, clip) = ctx.eval(x, y, th, cached);
+                let hs = V::splat(h);
+                (x + hs * dx, y + hs * dy, th + hs * du, sat, clip)
+            }
+            Integrator::Rk4 => {
+                let (k1, s1, c1) = ctx.eval(x, y, th, cached);
+                let [px, py, pt] = probe([x, y, th], &k1, 0.5 * h);
+                let (k2, s2, c2) = ctx.eval(px, py, pt, None);
+                let [px, py, pt] = probe([x, y, th], &k2, 0.5 * h);
+                let (k3, s3, c3) = ctx.eval(px, py, pt, None);
+                let [px, py, pt] = probe([x, y, th], &k3, h);
+                let (k4, s4, c4) = ctx.eval(px, py, pt, None);
+                let sat = V::or(V::or(s1, s2), V::or(s3, s4));
+                let clip = V::or(V::or(c1, c2), V::or(c3, c4));
+                (
+                    rk4_combine(x, h, k1[0], k2[0], k3[0], k4[0]),
+                    rk4_combine(y, h, k1[1], k2[1], k3[1], k4[1]),
+                    rk4_combine(th, h, k1[2], k2[2], k3[2], k4[2]),
+                    sat,
+                    clip,
+                )
+            }
+        };
+        use std::f64::consts::PI;
+        let outside = V::or(th.less(V::splat(-PI)), V::less_eq(V::splat(PI), th));
+        if V::any(outside) {
+            th = V::from_fn(|k| wrap_angle(th.0[k]));
+        }
+        for (k, s) in l.states.iter_mut().enumerate() {
+            (s.x, s.y, s.theta) = (x.0[k], y.0[k], th.0[k]);
+        }
+        l.truth_cached = false;
+        l.steps_since_reset += 1;
+        l.counters.steps += 1;
+        l.counters.saturated += saturated.0[..n].iter().filter(|&&m| m != 0).count() as u64;
+        l.counters.clipped += clipped.0[..n].iter().filter(|&&m| m != 0).count() as u64;
+    }
 }
 
 /// Whether `loops` can share lanes: at most [`LANES`] of them, at least one, all of a lane
@@ -364,6 +495,42 @@ mod tests {
             }
         }
         assert_eq!(checked, (0..24).map(|c| 1 + c % LANES).sum::<usize>());
+    }
+
+    /// The vehicles-in-lanes step gives the vehicle-by-vehicle step's states, counters and
+    /// time, bit for bit, for 1 to 8 vehicles, both laws, RK4 and Euler, binding turn-rate
+    /// limits, clipped estimates, with and without the cached true flow.
+    #[test]
+    fn vehicles_in_lanes_step_as_one_by_one() {
+        let mut rng = crate::Rng::seed_from_u64(13);
+        for case in 0..32 {
+            let n = 1 + case % VEHICLE_LANES;
+            let controller = if case % 2 == 0 { Controller::Theorem2 } else { Controller::Theorem1 };
+            let informed = (case % 3 == 0).then(|| (0..n).map(|k| k % 2 == 1 || n == 1).collect());
+            let control = ControlConfig { controller, informed, ..Default::default() };
+            let dynamics = DynamicsConfig {
+                integrator: if case % 4 == 3 { Integrator::Euler } else { Integrator::Rk4 },
+                turn_rate_limit: if case % 3 == 1 { 0.3 } else { 5.0 },
+                ..Default::default()
+            };
+            let mut a = random_loop(&mut rng, n, &control, dynamics);
+            let mut b = a.clone();
+            let mut out = vec![0.0; 2 * n];
+            for t in 0..400 {
+                if t % 3 == 0 {
+                    a.measure_true_flow(&mut out);
+                    b.measure_true_flow(&mut out);
+                }
+                step_vehicles(&mut a);
+                b.step_one_by_one();
+                let bits = |l: &ClosedLoop<AnyFlow>| {
+                    l.states().iter().flat_map(|s| [s.x, s.y, s.theta]).map(f64::to_bits).collect::<Vec<_>>()
+                };
+                assert_eq!(bits(&a), bits(&b), "case {case}, step {t}");
+            }
+            assert_eq!(a.counters(), b.counters(), "case {case}");
+            assert_eq!(a.time().to_bits(), b.time().to_bits());
+        }
     }
 
     #[test]

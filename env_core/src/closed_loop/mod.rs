@@ -304,7 +304,19 @@ impl<F: FlowModel> ClosedLoop<F> {
     }
 
     /// Advances the closed loop by one step `dt`.
+    ///
+    /// A lane flow's loop of at most [`lanes::VEHICLE_LANES`] vehicles steps them in SIMD
+    /// lanes, bit for bit the vehicle-by-vehicle step (tests).
     pub fn step(&mut self) {
+        if self.prepared.is_some() && self.states.len() <= lanes::VEHICLE_LANES {
+            lanes::step_vehicles(self);
+        } else {
+            self.step_one_by_one();
+        }
+    }
+
+    /// [`ClosedLoop::step`] vehicle by vehicle.
+    fn step_one_by_one(&mut self) {
         let h = self.dynamics.dt;
         let n = self.states.len();
         self.scratch.saturated.iter_mut().for_each(|b| *b = false);

@@ -15,6 +15,7 @@
 
 use super::amplitude::{AmpCore, amp_log};
 use super::{LOG_FLOOR, TwoLevel, clamp_log};
+use crate::lanes::{SimdKernel, with_simd};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
 /// A row index remembered across MAP searches (`&self`), only ever a starting point: the
@@ -48,6 +49,12 @@ impl AmpCore {
     /// Amplitude path: the flat index (over the full grid) of the MAP node, from the
     /// accumulators, with `v` the amplitude nodes. See the [module docs](self).
     pub(super) fn map_index(&self, v: &[f64]) -> usize {
+        with_simd(MapSearch { core: self, v })
+    }
+
+    /// [`AmpCore::map_index`], compiled inside [`MapSearch`]'s kernel.
+    #[inline(always)]
+    fn map_index_here(&self, v: &[f64]) -> usize {
         let c = self;
         let nv = v.len();
         let rows = RowSearch::new(v, c.dv, c.v_abs_max, c.window_ok);
@@ -125,6 +132,21 @@ impl AmpCore {
         dormancy.asleep.store(asleep, Ordering::Relaxed);
         c.map_row.0.store((best / inner / nv) * inner + best % inner, Ordering::Relaxed);
         best
+    }
+}
+
+/// [`AmpCore::map_index`] as a [`SimdKernel`]: the chunk tests and bounds compiled for
+/// AVX2 where available (the same bits: every operation is exactly rounded).
+struct MapSearch<'a> {
+    core: &'a AmpCore,
+    v: &'a [f64],
+}
+
+impl SimdKernel for MapSearch<'_> {
+    type Output = usize;
+    #[inline(always)]
+    fn run(self) -> usize {
+        self.core.map_index_here(self.v)
     }
 }
 

@@ -7,12 +7,32 @@
 
 use super::GridAxis;
 use crate::flow::{RankineVortex, Vec2};
+use crate::lanes::{SimdKernel, with_simd};
+
+/// Bounds inside which the factors `‖r‖^(−μ)`, `r_j^μ` (and their squares) are used.
+const FACTOR_RANGE: std::ops::RangeInclusive<f64> = 1e-100..=1e100;
 
 /// Spacing of the exactly computed anchors of `‖r‖^(−μ_l)` along a long `μ` axis.
 const POW_ANCHOR: usize = 8;
 
-/// Bounds inside which the factors `‖r‖^(−μ)`, `r_j^μ` (and their squares) are used.
-const FACTOR_RANGE: std::ops::RangeInclusive<f64> = 1e-100..=1e100;
+/// [`RankineKernel::update`] as a [`SimdKernel`].
+struct KernelUpdate<'a> {
+    kernel: &'a mut RankineKernel,
+    a: &'a mut [f64],
+    b: &'a mut [f64],
+    ivx: f64,
+    ivy: f64,
+    positions: &'a [Vec2],
+    measurements: &'a [f64],
+}
+
+impl SimdKernel for KernelUpdate<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        self.kernel.update_here(self.a, self.b, self.ivx, self.ivy, self.positions, self.measurements);
+    }
+}
 
 /// One measurement, prepared: radius, `w = t̂ᵀ Σ⁻¹ t̂` and `c = t̂ᵀ Σ⁻¹ α̃`.
 #[derive(Clone, Copy, Debug, Default)]
@@ -88,6 +108,7 @@ impl RankineKernel {
     /// `pow_rad[l] = ‖r‖^(−μ_l) = exp(−μ_l ln ‖r‖)`. On long axes, as the product of an
     /// anchor every [`POW_ANCHOR`] nodes and the powers `exp(−i dμ ln ‖r‖)`, `i <`
     /// [`POW_ANCHOR`]: `n_μ / 8 + 8` calls to `exp` instead of `n_μ`, one more rounding.
+    #[inline(always)]
     fn fill_pow_rad(&mut self, ln_rad: f64) {
         let n = self.mu.len();
         if n < 2 * POW_ANCHOR {
@@ -109,7 +130,22 @@ impl RankineKernel {
         }
     }
 
+    /// One update of `(A, B)` by the measurements (struct docs), compiled for AVX2 where
+    /// available ([`with_simd`]; the same bits).
     pub(super) fn update(
+        &mut self,
+        a: &mut [f64],
+        b: &mut [f64],
+        ivx: f64,
+        ivy: f64,
+        positions: &[Vec2],
+        measurements: &[f64],
+    ) {
+        with_simd(KernelUpdate { kernel: self, a, b, ivx, ivy, positions, measurements });
+    }
+
+    #[inline(always)]
+    fn update_here(
         &mut self,
         a: &mut [f64],
         b: &mut [f64],
