@@ -79,6 +79,42 @@ pub(super) fn step_vehicles<F: FlowModel>(l: &mut ClosedLoop<F>) {
     with_simd(StepVehicles(l));
 }
 
+/// [`ClosedLoop::measure_true_flow`] of a lane-flow loop of at most [`VEHICLE_LANES`]
+/// vehicles, the vehicles in lanes (the same bits as vehicle by vehicle): eq. (22) into
+/// `out`, kept in `truth_at_states` (the caller marks it cached).
+pub(super) fn measure_vehicles<F: FlowModel>(l: &mut ClosedLoop<F>, out: &mut [f64]) {
+    with_simd(MeasureVehicles(l, out));
+}
+
+struct MeasureVehicles<'a, F: FlowModel>(&'a mut ClosedLoop<F>, &'a mut [f64]);
+
+impl<F: FlowModel> SimdKernel for MeasureVehicles<'_, F> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let (l, out) = (self.0, self.1);
+        let last = l.states.len() - 1;
+        let p = l.prepared.expect("measure_vehicles needs a lane flow").truth;
+        let truth = RankineLanes::<V> {
+            r_max2: V::splat(p.r_max2),
+            v_max: V::splat(p.v_max),
+            mu: V::splat(p.mu),
+            mu1: V::splat(p.mu1),
+            core: V::splat(p.core),
+            ln_r: V::splat(p.ln_r),
+        };
+        let x = V::from_fn(|k| l.states[k.min(last)].x);
+        let y = V::from_fn(|k| l.states[k.min(last)].y);
+        let s = RankineVortex::scale(&truth, x, y);
+        let (fx, fy) = (-s * y, s * x);
+        for (k, f) in l.truth_at_states.iter_mut().enumerate() {
+            *f = crate::flow::Vec2::new(fx.0[k], fy.0[k]);
+            out[2 * k] = fx.0[k];
+            out[2 * k + 1] = fy.0[k];
+        }
+    }
+}
+
 struct StepVehicles<'a, F: FlowModel>(&'a mut ClosedLoop<F>);
 
 /// A vehicle field evaluation: `(ẋ, ẏ, θ̇)` per lane, and the saturation and clip masks.
@@ -519,6 +555,11 @@ mod tests {
             for t in 0..400 {
                 if t % 3 == 0 {
                     a.measure_true_flow(&mut out);
+                    // The lanes' measurement = the model's velocity vehicle by vehicle.
+                    let mut want = vec![0.0; 2 * n];
+                    crate::closed_loop::flow_at(b.model(), b.truth(), b.states(), &mut want);
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&out), bits(&want), "case {case}, step {t}: measurement");
                     b.measure_true_flow(&mut out);
                 }
                 step_vehicles(&mut a);

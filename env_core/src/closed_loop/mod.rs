@@ -272,7 +272,10 @@ impl<F: FlowModel> ClosedLoop<F> {
     pub fn set_estimate(&mut self, estimate: &[f64]) -> Result<()> {
         self.model.validate(estimate).map_err(|e| e.in_field("estimate"))?;
         self.estimate.copy_from_slice(estimate);
-        self.prepared = Prepared::of(&self.model, &self.truth, &self.estimate);
+        if let Some(p) = &mut self.prepared {
+            p.estimate = RankineLanes::of(estimate);
+            p.shared = self.truth[0] == estimate[0] && self.truth[2] == estimate[2];
+        }
         Ok(())
     }
 
@@ -402,6 +405,11 @@ impl<F: FlowModel> ClosedLoop<F> {
     /// measurement of the segment and the output of the gramian's runs then cost no flow
     /// evaluation of their own. Bit-identical to `true_flow_into` followed by `step`.
     pub fn measure_true_flow(&mut self, out: &mut [f64]) {
+        if self.prepared.is_some() && self.states.len() <= lanes::VEHICLE_LANES {
+            lanes::measure_vehicles(self, out);
+            self.truth_cached = true;
+            return;
+        }
         for (k, s) in self.states.iter().enumerate() {
             let f = match &self.prepared {
                 Some(p) => {

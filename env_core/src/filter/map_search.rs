@@ -63,14 +63,10 @@ impl AmpCore {
         let n_rows = c.a.total.len();
         // Row j's argmax as (flat index, value). `TwoLevel::get` gives the same sums
         // as the full grid, so the values match it bit for bit.
-        let row_max = |j: usize| {
-            let (iv, l) = rows.argmax(c.a.get(j), c.b.get(j), half_c);
-            (((j / inner) * nv + iv) * inner + j % inner, l)
-        };
         // Start from the row of the last MAP (the posterior moves little between
         // two searches): its value makes nearly every other row fail the test below.
         let seed = c.map_row.0.load(Ordering::Relaxed).min(n_rows - 1);
-        let (mut best, mut best_l) = row_max(seed);
+        let (mut best, mut best_l) = row_argmax(c, &rows, seed, half_c);
         let mut test = SkipTest::new(best_l, half_c, c.v_abs_max);
         let dormancy = &c.dormancy;
         let mut asleep_below = dormancy.threshold(best_l);
@@ -105,7 +101,7 @@ impl AmpCore {
                     if j == seed || test.skips(at[j] + ab[j], bt[j] + bb[j]) {
                         continue;
                     }
-                    let (flat, l) = row_max(j);
+                    let (flat, l) = row_argmax(c, &rows, j, half_c);
                     if l > best_l || (l == best_l && flat < best) {
                         best = flat;
                         best_l = l;
@@ -133,6 +129,16 @@ impl AmpCore {
         c.map_row.0.store((best / inner / nv) * inner + best % inner, Ordering::Relaxed);
         best
     }
+}
+
+/// Row `j`'s argmax as (flat index over the full grid, value). `TwoLevel::get` gives the
+/// same sums as the full grid, so the values match it bit for bit. (A function, not a
+/// closure, so that it is compiled inside the AVX2 kernel.)
+#[inline(always)]
+fn row_argmax(c: &AmpCore, rows: &RowSearch<'_>, j: usize, half_c: f64) -> (usize, f64) {
+    let (inner, nv) = (c.inner, rows.v.len());
+    let (iv, l) = rows.argmax(c.a.get(j), c.b.get(j), half_c);
+    (((j / inner) * nv + iv) * inner + j % inner, l)
 }
 
 /// [`AmpCore::map_index`] as a [`SimdKernel`]: the chunk tests and bounds compiled for
