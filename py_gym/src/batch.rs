@@ -2,7 +2,7 @@
 //! preallocated numpy arrays with the GIL released.
 
 use crate::config;
-use crate::env::{Field, INFO_FIELDS};
+use crate::env::Field;
 use crate::error::{VortexGymError, detached, to_py};
 use env_core::batch::{AutoReset, Batch};
 use env_core::env::{ResetOptions, StepInfo};
@@ -39,24 +39,25 @@ fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
 /// Vectorised infos: every field of `StepInfo` as an array over the envs `idx`.
 fn infos_dict<'py>(py: Python<'py>, infos: &[&StepInfo]) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    for (name, field) in &INFO_FIELDS {
+    for (key, field) in crate::env::info_fields(py) {
+        let name = key.bind(py);
         match field {
             Field::Float(f) => {
-                d.set_item(*name, PyArray1::from_vec(py, infos.iter().map(|i| f(i)).collect()))?
+                d.set_item(name, PyArray1::from_vec(py, infos.iter().map(|i| f(i)).collect()))?
             }
             Field::OptFloat(f) => {
                 if infos.iter().any(|i| f(i).is_some()) {
                     let v = infos.iter().map(|i| f(i).unwrap_or(f64::NAN)).collect();
-                    d.set_item(*name, PyArray1::from_vec(py, v))?
+                    d.set_item(name, PyArray1::from_vec(py, v))?
                 }
             }
             Field::Int(f) => {
-                d.set_item(*name, PyArray1::from_vec(py, infos.iter().map(|i| f(i)).collect()))?
+                d.set_item(name, PyArray1::from_vec(py, infos.iter().map(|i| f(i)).collect()))?
             }
             Field::Vector(f) => {
                 let m = infos.first().map_or(0, |i| f(i).len());
                 let flat: Vec<f64> = infos.iter().flat_map(|i| f(i).iter().copied()).collect();
-                d.set_item(*name, PyArray1::from_vec(py, flat).reshape([infos.len(), m])?)?
+                d.set_item(name, PyArray1::from_vec(py, flat).reshape([infos.len(), m])?)?
             }
         }
     }

@@ -5,7 +5,8 @@ use crate::error::{ActionError, detached, guarded, to_py};
 use env_core::env::{Env, EnvSnapshot, ResetOptions, StepInfo};
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyTuple};
+use pyo3::sync::PyOnceLock;
+use pyo3::types::{PyDict, PyString, PyTuple};
 
 /// One vortex-sampling environment (the Rust core of `vortex_gym.VortexSamplingEnv`).
 ///
@@ -47,19 +48,31 @@ pub(crate) const INFO_FIELDS: [(&str, Field); 13] = [
     ("clipped", Field::Int(|i| i.clipped as i64)),
 ];
 
+/// The info dict's keys as Python strings, made once per interpreter (a dict built per
+/// step then allocates no key).
+static INFO_KEYS: PyOnceLock<Vec<Py<PyString>>> = PyOnceLock::new();
+
+/// [`INFO_FIELDS`] with their interned keys.
+pub(crate) fn info_fields<'py>(py: Python<'py>) -> impl Iterator<Item = (&'py Py<PyString>, &'static Field)> {
+    let keys = INFO_KEYS
+        .get_or_init(py, || INFO_FIELDS.iter().map(|(n, _)| PyString::intern(py, n).unbind()).collect());
+    keys.iter().zip(INFO_FIELDS.iter().map(|(_, f)| f))
+}
+
 /// The info dict of a reset or step.
 pub fn info_dict<'py>(py: Python<'py>, info: &StepInfo) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    for (name, field) in &INFO_FIELDS {
+    for (key, field) in info_fields(py) {
+        let name = key.bind(py);
         match field {
-            Field::Float(f) => d.set_item(*name, f(info))?,
+            Field::Float(f) => d.set_item(name, f(info))?,
             Field::OptFloat(f) => {
                 if let Some(x) = f(info) {
-                    d.set_item(*name, x)?
+                    d.set_item(name, x)?
                 }
             }
-            Field::Int(f) => d.set_item(*name, f(info))?,
-            Field::Vector(f) => d.set_item(*name, PyArray1::from_slice(py, f(info)))?,
+            Field::Int(f) => d.set_item(name, f(info))?,
+            Field::Vector(f) => d.set_item(name, PyArray1::from_slice(py, f(info)))?,
         }
     }
     Ok(d)
