@@ -170,3 +170,17 @@ fn null_overrides_mean_none_and_a_non_object_is_named() {
     let err = with_overrides(&EnvConfig::paper(), &json!([1, 2])).unwrap_err();
     assert_eq!(err.field(), Some("overrides"));
 }
+
+/// Regression: a config float printed to JSON parsed back 1 ulp off (serde_json without
+/// `float_roundtrip`; found by the property test above with `xi_log10_cap`).
+#[test]
+fn config_json_round_trip_keeps_every_float_bit() {
+    let mut cfg = EnvConfig::paper();
+    cfg.xi_log10_cap = 130807.82873399765;
+    cfg.position_scale = 100.0 + 1e-13;
+    let text = serde_json::to_string(&cfg).unwrap();
+    let back = from_json_str::<EnvConfig>(&text).unwrap();
+    assert_eq!(back.xi_log10_cap.to_bits(), cfg.xi_log10_cap.to_bits());
+    assert_eq!(back.position_scale.to_bits(), cfg.position_scale.to_bits());
+    assert_eq!(back, cfg);
+}
