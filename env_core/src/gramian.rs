@@ -775,6 +775,17 @@ where
             plan
         }));
     }
+    // A group of 5-7 runs costs a whole group of eight lanes: split it into four lanes and
+    // the rest, two tasks of about half the work (Table 1's 246 runs are 30 × 8 + 6: both
+    // threads then end together).
+    let half = RUN_GROUP / 2;
+    let tasks: Vec<(Vec<S::Run>, usize, usize)> = tasks
+        .into_iter()
+        .flat_map(|(mut group, steps, p)| {
+            let rest = (group.len() > half && group.len() < RUN_GROUP).then(|| group.split_off(half));
+            std::iter::once((group, steps, p)).chain(rest.map(|r| (r, steps, p)))
+        })
+        .collect();
     let trajectories: Vec<Vec<f64>> = tasks
         .into_par_iter()
         .map(|(runs, steps, p)| SystemRun::trajectories(runs, steps, p))

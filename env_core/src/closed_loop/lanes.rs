@@ -20,50 +20,51 @@ use crate::lanes::{Lanes, Real, SimdKernel, with_simd};
 /// Width of a lane group.
 pub(crate) const LANES: usize = 8;
 
-/// One number per lane.
-type F4 = Lanes<LANES>;
-
 /// Vehicle states of every lane, one vector per coordinate.
 #[derive(Clone)]
-struct States {
-    x: Vec<F4>,
-    y: Vec<F4>,
-    th: Vec<F4>,
+struct States<const W: usize> {
+    x: Vec<Lanes<W>>,
+    y: Vec<Lanes<W>>,
+    th: Vec<Lanes<W>>,
 }
 
-impl States {
+impl<const W: usize> States<W> {
     fn new(n: usize) -> Self {
-        Self { x: vec![F4::splat(0.0); n], y: vec![F4::splat(0.0); n], th: vec![F4::splat(0.0); n] }
+        Self {
+            x: vec![Lanes::<W>::splat(0.0); n],
+            y: vec![Lanes::<W>::splat(0.0); n],
+            th: vec![Lanes::<W>::splat(0.0); n],
+        }
     }
 }
 
 /// Up to [`LANES`] Rankine closed loops of `n` vehicles each, in lanes (padding lanes repeat
 /// the last loop).
-struct LaneLoops<'a> {
+struct LaneLoops<'a, const W: usize> {
     control: &'a FormationControl,
     dynamics: DynamicsConfig,
-    truth: RankineLanes<F4>,
-    estimate: RankineLanes<F4>,
+    truth: RankineLanes<Lanes<W>>,
+    estimate: RankineLanes<Lanes<W>>,
     /// Whether every lane's truth and estimate share `r_max` and `μ` (one profile each).
     shared: bool,
-    rho: F4,
-    omega0: F4,
-    states: States,
-    stages: [States; 4],
-    probe: States,
+    rho: Lanes<W>,
+    omega0: Lanes<W>,
+    states: States<W>,
+    stages: [States<W>; 4],
+    probe: States<W>,
     /// The true flow at `states` when `cached`, for the next step's first stage.
-    truth_at: Vec<[F4; 2]>,
+    truth_at: Vec<[Lanes<W>; 2]>,
     cached: bool,
-    pos: Vec<[F4; 2]>,
-    heading: Vec<[F4; 2]>,
-    flow: Vec<[F4; 2]>,
-    vel: Vec<[F4; 2]>,
-    centres: Vec<[F4; 2]>,
-    commands: Vec<F4>,
-    gains: Vec<F4>,
-    drifts: Vec<F4>,
-    speed: Vec<F4>,
-    inv_speed: Vec<F4>,
+    pos: Vec<[Lanes<W>; 2]>,
+    heading: Vec<[Lanes<W>; 2]>,
+    flow: Vec<[Lanes<W>; 2]>,
+    vel: Vec<[Lanes<W>; 2]>,
+    centres: Vec<[Lanes<W>; 2]>,
+    commands: Vec<Lanes<W>>,
+    gains: Vec<Lanes<W>>,
+    drifts: Vec<Lanes<W>>,
+    speed: Vec<Lanes<W>>,
+    inv_speed: Vec<Lanes<W>>,
 }
 
 /// Most vehicles of one loop [`step_vehicles`] takes (one AVX2 register pair).
@@ -247,13 +248,13 @@ fn compatible<F: FlowModel>(loops: &[ClosedLoop<F>]) -> bool {
         })
 }
 
-impl<'a> LaneLoops<'a> {
+impl<'a, const W: usize> LaneLoops<'a, W> {
     /// The loops' current state in lanes (`compatible(loops)` must hold).
     fn gather<F: FlowModel>(loops: &'a [ClosedLoop<F>]) -> Self {
         let first = &loops[0];
         let n = first.states.len();
         let lane = |i: usize| &loops[i.min(loops.len() - 1)];
-        let param = |get: &dyn Fn(&ClosedLoop<F>) -> f64| F4::from_fn(|i| get(lane(i)));
+        let param = |get: &dyn Fn(&ClosedLoop<F>) -> f64| Lanes::<W>::from_fn(|i| get(lane(i)));
         let truth =
             RankineLanes::new([param(&|l| l.truth[0]), param(&|l| l.truth[1]), param(&|l| l.truth[2])]);
         let estimate = RankineLanes::new([
@@ -264,17 +265,17 @@ impl<'a> LaneLoops<'a> {
         let shared = loops.iter().all(|l| l.truth[0] == l.estimate[0] && l.truth[2] == l.estimate[2]);
         let mut states = States::new(n);
         for k in 0..n {
-            states.x[k] = F4::from_fn(|i| lane(i).states[k].x);
-            states.y[k] = F4::from_fn(|i| lane(i).states[k].y);
-            states.th[k] = F4::from_fn(|i| lane(i).states[k].theta);
+            states.x[k] = Lanes::<W>::from_fn(|i| lane(i).states[k].x);
+            states.y[k] = Lanes::<W>::from_fn(|i| lane(i).states[k].y);
+            states.th[k] = Lanes::<W>::from_fn(|i| lane(i).states[k].theta);
         }
         let truth_at = (0..n)
             .map(|k| {
-                let f = |c: usize| F4::from_fn(|i| lane(i).truth_at_states[k][c]);
+                let f = |c: usize| Lanes::<W>::from_fn(|i| lane(i).truth_at_states[k][c]);
                 [f(0), f(1)]
             })
             .collect();
-        let zero2 = vec![[F4::splat(0.0); 2]; n];
+        let zero2 = vec![[Lanes::<W>::splat(0.0); 2]; n];
         Self {
             control: &first.control,
             dynamics: first.dynamics,
@@ -293,11 +294,11 @@ impl<'a> LaneLoops<'a> {
             flow: zero2.clone(),
             vel: zero2.clone(),
             centres: zero2,
-            commands: vec![F4::splat(0.0); n],
-            gains: vec![F4::splat(0.0); n],
-            drifts: vec![F4::splat(0.0); n],
-            speed: vec![F4::splat(0.0); n],
-            inv_speed: vec![F4::splat(0.0); n],
+            commands: vec![Lanes::<W>::splat(0.0); n],
+            gains: vec![Lanes::<W>::splat(0.0); n],
+            drifts: vec![Lanes::<W>::splat(0.0); n],
+            speed: vec![Lanes::<W>::splat(0.0); n],
+            inv_speed: vec![Lanes::<W>::splat(0.0); n],
         }
     }
 
@@ -328,7 +329,7 @@ impl<'a> LaneLoops<'a> {
                 self.field(0, false);
                 let k1 = &self.stages[0];
                 for k in 0..n {
-                    let hs = F4::splat(h);
+                    let hs = Lanes::<W>::splat(h);
                     self.states.x[k] = self.states.x[k] + hs * k1.x[k];
                     self.states.y[k] = self.states.y[k] + hs * k1.y[k];
                     self.states.th[k] = self.states.th[k] + hs * k1.th[k];
@@ -337,7 +338,7 @@ impl<'a> LaneLoops<'a> {
             Integrator::Rk4 => {
                 self.field(0, false);
                 for (stage, frac) in [(1, 0.5), (2, 0.5), (3, 1.0)] {
-                    let fh = F4::splat(frac * h);
+                    let fh = Lanes::<W>::splat(frac * h);
                     for k in 0..n {
                         let d = &self.stages[stage - 1];
                         self.probe.x[k] = self.states.x[k] + fh * d.x[k];
@@ -357,9 +358,12 @@ impl<'a> LaneLoops<'a> {
         }
         use std::f64::consts::PI;
         for th in &mut self.states.th {
-            let outside = F4::or(th.less(F4::splat(-PI)), F4::less_eq(F4::splat(PI), *th));
-            if F4::any(outside) {
-                *th = F4::from_fn(|i| wrap_angle(th.0[i]));
+            let outside = Lanes::<W>::or(
+                th.less(Lanes::<W>::splat(-PI)),
+                Lanes::<W>::less_eq(Lanes::<W>::splat(PI), *th),
+            );
+            if Lanes::<W>::any(outside) {
+                *th = Lanes::<W>::from_fn(|i| wrap_angle(th.0[i]));
             }
         }
         self.cached = false;
@@ -422,19 +426,24 @@ pub(crate) fn trajectories<F: FlowModel>(loops: &[ClosedLoop<F>], steps: usize) 
     }
     let p = 2 * loops[0].states.len();
     let mut out: Vec<Vec<f64>> = loops.iter().map(|_| vec![0.0; (steps + 1) * p]).collect();
-    with_simd(Simulate { lanes: LaneLoops::gather(loops), out: &mut out, steps, p });
+    // A small group in four lanes (half the work of eight: the sweep's last group).
+    if loops.len() <= LANES / 2 {
+        with_simd(Simulate::<{ LANES / 2 }> { lanes: LaneLoops::gather(loops), out: &mut out, steps, p });
+    } else {
+        with_simd(Simulate::<LANES> { lanes: LaneLoops::gather(loops), out: &mut out, steps, p });
+    }
     Some(out)
 }
 
 /// The loop of [`trajectories`], as a [`SimdKernel`] (compiled for AVX2 where available).
-struct Simulate<'a, 'b> {
-    lanes: LaneLoops<'a>,
+struct Simulate<'a, 'b, const W: usize> {
+    lanes: LaneLoops<'a, W>,
     out: &'b mut [Vec<f64>],
     steps: usize,
     p: usize,
 }
 
-impl SimdKernel for Simulate<'_, '_> {
+impl<const W: usize> SimdKernel for Simulate<'_, '_, W> {
     type Output = ();
     #[inline(always)]
     fn run(mut self) {
