@@ -8,7 +8,7 @@
 //! relative to the flow is 1.
 
 use crate::error::Error;
-use crate::lanes::{Real, exp, ln};
+use crate::lanes::{Lanes, Real, exp, ln};
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 use std::fmt::Debug;
@@ -406,6 +406,22 @@ impl<T: Real> RankineLanes<T> {
             mu1: mu + T::splat(1.0),
             core: v_max / r_max,
             ln_r: ln(r_max),
+        }
+    }
+}
+
+impl<const W: usize> RankineLanes<Lanes<W>> {
+    /// The same parameters in every lane.
+    #[inline(always)]
+    pub fn splat(p: &RankineLanes<f64>) -> Self {
+        let s = Lanes::<W>::splat;
+        Self {
+            r_max2: s(p.r_max2),
+            v_max: s(p.v_max),
+            mu: s(p.mu),
+            mu1: s(p.mu1),
+            core: s(p.core),
+            ln_r: s(p.ln_r),
         }
     }
 }

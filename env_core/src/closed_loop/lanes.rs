@@ -11,7 +11,8 @@
 //! step; the tests check it.
 
 use super::{
-    ClosedLoop, DynamicsConfig, Integrator, derivative_xy, rk4_combine, turn_rate, vehicle_terms, wrap_angle,
+    ClosedLoop, DynamicsConfig, FieldScratch, Integrator, derivative_xy, rk4_combine, turn_rate,
+    vehicle_terms, wrap_angle,
 };
 use crate::flow::{FlowModel, LaneFlow, RankineLanes, RankineVortex};
 use crate::formation::FormationControl;
@@ -55,16 +56,7 @@ struct LaneLoops<'a, const W: usize> {
     /// The true flow at `states` when `cached`, for the next step's first stage.
     truth_at: Vec<[Lanes<W>; 2]>,
     cached: bool,
-    pos: Vec<[Lanes<W>; 2]>,
-    heading: Vec<[Lanes<W>; 2]>,
-    flow: Vec<[Lanes<W>; 2]>,
-    vel: Vec<[Lanes<W>; 2]>,
-    centres: Vec<[Lanes<W>; 2]>,
-    commands: Vec<Lanes<W>>,
-    gains: Vec<Lanes<W>>,
-    drifts: Vec<Lanes<W>>,
-    speed: Vec<Lanes<W>>,
-    inv_speed: Vec<Lanes<W>>,
+    field: FieldScratch<Lanes<W>>,
 }
 
 /// Most vehicles of one loop [`step_vehicles`] takes (one AVX2 register pair).
@@ -96,14 +88,7 @@ impl<F: FlowModel> SimdKernel for MeasureVehicles<'_, F> {
         let (l, out) = (self.0, self.1);
         let last = l.states.len() - 1;
         let p = l.prepared.expect("measure_vehicles needs a lane flow").truth;
-        let truth = RankineLanes::<V> {
-            r_max2: V::splat(p.r_max2),
-            v_max: V::splat(p.v_max),
-            mu: V::splat(p.mu),
-            mu1: V::splat(p.mu1),
-            core: V::splat(p.core),
-            ln_r: V::splat(p.ln_r),
-        };
+        let truth = RankineLanes::<V>::splat(&p);
         let x = V::from_fn(|k| l.states[k.min(last)].x);
         let y = V::from_fn(|k| l.states[k.min(last)].y);
         let s = RankineVortex::scale(&truth, x, y);
@@ -170,15 +155,8 @@ impl<F: FlowModel> SimdKernel for StepVehicles<'_, F> {
         let n = l.states.len();
         let last = n - 1;
         let prep = l.prepared.expect("step_vehicles needs a lane flow");
-        let splat = |p: &RankineLanes<f64>| RankineLanes::<V> {
-            r_max2: V::splat(p.r_max2),
-            v_max: V::splat(p.v_max),
-            mu: V::splat(p.mu),
-            mu1: V::splat(p.mu1),
-            core: V::splat(p.core),
-            ln_r: V::splat(p.ln_r),
-        };
-        let (truth, estimate, shared) = (splat(&prep.truth), splat(&prep.estimate), prep.shared);
+        let (truth, estimate, shared) =
+            (RankineLanes::<V>::splat(&prep.truth), RankineLanes::<V>::splat(&prep.estimate), prep.shared);
         let informed = V::from_fn(|k| l.control.informed[k.min(last)]);
         let gather = |f: &dyn Fn(usize) -> f64| V::from_fn(|k| f(k.min(last)));
         let x = gather(&|k| l.states[k].x);
@@ -275,7 +253,6 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
                 [f(0), f(1)]
             })
             .collect();
-        let zero2 = vec![[Lanes::<W>::splat(0.0); 2]; n];
         Self {
             control: &first.control,
             dynamics: first.dynamics,
@@ -289,16 +266,7 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
             probe: States::new(n),
             truth_at,
             cached: first.truth_cached,
-            pos: zero2.clone(),
-            heading: zero2.clone(),
-            flow: zero2.clone(),
-            vel: zero2.clone(),
-            centres: zero2,
-            commands: vec![Lanes::<W>::splat(0.0); n],
-            gains: vec![Lanes::<W>::splat(0.0); n],
-            drifts: vec![Lanes::<W>::splat(0.0); n],
-            speed: vec![Lanes::<W>::splat(0.0); n],
-            inv_speed: vec![Lanes::<W>::splat(0.0); n],
+            field: FieldScratch::new(n),
         }
     }
 
@@ -385,30 +353,13 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
                 RankineVortex::pair_lanes(&self.estimate, &self.truth, x, y, self.shared)
             };
             let t = vehicle_terms(th, est, max_flow);
-            self.flow[k] = f;
-            self.pos[k] = [x, y];
-            self.heading[k] = t.heading;
-            self.vel[k] = t.vel;
-            self.gains[k] = t.course.gain;
-            self.drifts[k] = t.course.drift;
-            self.speed[k] = t.course.speed;
-            self.inv_speed[k] = t.course.inv_speed;
+            self.field.record(k, [x, y], f, &t);
         }
-        self.control.commands_lanes(
-            self.rho,
-            self.omega0,
-            &self.pos,
-            &self.vel,
-            &self.speed,
-            &self.inv_speed,
-            &mut self.centres,
-            &mut self.commands,
-        );
+        self.field.command(self.control, self.rho, self.omega0);
         let limit = self.dynamics.turn_rate_limit;
         let out = &mut self.stages[stage];
         for k in 0..n {
-            let (u, _) = turn_rate(self.commands[k], self.gains[k], self.drifts[k], limit);
-            let [dx, dy] = derivative_xy(self.heading[k], self.flow[k]);
+            let ([dx, dy, u], _) = self.field.derivative(k, limit);
             out.x[k] = dx;
             out.y[k] = dy;
             out.th[k] = u;

@@ -87,42 +87,83 @@ pub struct LoopCounters {
     pub clipped: u64,
 }
 
-/// Per-vehicle working memory of one vector-field evaluation.
-#[derive(Clone, Debug, Default)]
-struct Scratch {
-    pos: Vec<[f64; 2]>,
+/// Per-vehicle working memory of one vector-field evaluation, one lane or several: what
+/// steps 1-2 give the controller (step 3) and steps 4-5. Shared by the vehicle-by-vehicle
+/// field and the SIMD lanes ([`lanes`]), so both run the same sequence.
+#[derive(Clone, Debug)]
+pub(crate) struct FieldScratch<T> {
+    pos: Vec<[T; 2]>,
     /// `(cos θ, sin θ)` of every vehicle: computed once per evaluation, used by the estimated
     /// and the true velocity alike.
-    heading: Vec<[f64; 2]>,
+    heading: Vec<[T; 2]>,
     /// The true flow at every vehicle.
-    truth: Vec<[f64; 2]>,
-    vel: Vec<[f64; 2]>,
-    centres: Vec<[f64; 2]>,
-    commands: Vec<f64>,
-    gains: Vec<f64>,
-    drifts: Vec<f64>,
-    speed: Vec<f64>,
-    inv_speed: Vec<f64>,
+    truth: Vec<[T; 2]>,
+    vel: Vec<[T; 2]>,
+    centres: Vec<[T; 2]>,
+    commands: Vec<T>,
+    gains: Vec<T>,
+    drifts: Vec<T>,
+    speed: Vec<T>,
+    inv_speed: Vec<T>,
+}
+
+impl<T: Real> FieldScratch<T> {
+    pub(crate) fn new(n: usize) -> Self {
+        let (z, z2) = (T::splat(0.0), [T::splat(0.0); 2]);
+        Self {
+            pos: vec![z2; n],
+            heading: vec![z2; n],
+            truth: vec![z2; n],
+            vel: vec![z2; n],
+            centres: vec![z2; n],
+            commands: vec![z; n],
+            gains: vec![z; n],
+            drifts: vec![z; n],
+            speed: vec![z; n],
+            inv_speed: vec![z; n],
+        }
+    }
+
+    /// Keeps vehicle `k`'s position, true flow and steps 1-2 ([`vehicle_terms`]).
+    #[inline(always)]
+    pub(crate) fn record(&mut self, k: usize, pos: [T; 2], truth: [T; 2], t: &VehicleTerms<T>) {
+        self.pos[k] = pos;
+        self.truth[k] = truth;
+        self.heading[k] = t.heading;
+        self.vel[k] = t.vel;
+        self.gains[k] = t.course.gain;
+        self.drifts[k] = t.course.drift;
+        self.speed[k] = t.course.speed;
+        self.inv_speed[k] = t.course.inv_speed;
+    }
+
+    /// Step 3: every vehicle's course-rate command, formation `(ρ, ω₀)` per lane.
+    #[inline(always)]
+    pub(crate) fn command(&mut self, control: &FormationControl, rho: T, omega0: T) {
+        let Self { pos, vel, speed, inv_speed, centres, commands, .. } = self;
+        control.commands_lanes(rho, omega0, pos, vel, speed, inv_speed, centres, commands);
+    }
+
+    /// Steps 4-5 of vehicle `k`: `(ẋ, ẏ, θ̇)` and whether the turn rate saturated.
+    #[inline(always)]
+    pub(crate) fn derivative(&self, k: usize, limit: f64) -> ([T; 3], T::Mask) {
+        let (u, saturated) = turn_rate(self.commands[k], self.gains[k], self.drifts[k], limit);
+        let [dx, dy] = derivative_xy(self.heading[k], self.truth[k]);
+        ([dx, dy, u], saturated)
+    }
+}
+
+/// The vehicle-by-vehicle field's memory: [`FieldScratch`] and the step's flags.
+#[derive(Clone, Debug)]
+struct Scratch {
+    field: FieldScratch<f64>,
     saturated: Vec<bool>,
     clipped: Vec<bool>,
 }
 
 impl Scratch {
     fn new(n: usize) -> Self {
-        Self {
-            pos: vec![[0.0; 2]; n],
-            heading: vec![[0.0; 2]; n],
-            truth: vec![[0.0; 2]; n],
-            vel: vec![[0.0; 2]; n],
-            centres: vec![[0.0; 2]; n],
-            commands: vec![0.0; n],
-            gains: vec![0.0; n],
-            drifts: vec![0.0; n],
-            speed: vec![0.0; n],
-            inv_speed: vec![0.0; n],
-            saturated: vec![false; n],
-            clipped: vec![false; n],
-        }
+        Self { field: FieldScratch::new(n), saturated: vec![false; n], clipped: vec![false; n] }
     }
 }
 
@@ -454,30 +495,12 @@ fn closed_loop_field<F: FlowModel>(
         let (est, f) = flow.pair(s, truth_flow.map(|t| t[k]));
         let t = vehicle_terms(s.theta, est, dynamics.max_estimated_flow);
         scratch.clipped[k] |= t.clipped;
-        scratch.truth[k] = f;
-        scratch.pos[k] = [s.x, s.y];
-        scratch.heading[k] = t.heading;
-        scratch.vel[k] = t.vel;
-        scratch.gains[k] = t.course.gain;
-        scratch.drifts[k] = t.course.drift;
-        scratch.speed[k] = t.course.speed;
-        scratch.inv_speed[k] = t.course.inv_speed;
+        scratch.field.record(k, [s.x, s.y], f, &t);
     }
-    control.commands_lanes(
-        control.rho,
-        control.omega0,
-        &scratch.pos,
-        &scratch.vel,
-        &scratch.speed,
-        &scratch.inv_speed,
-        &mut scratch.centres,
-        &mut scratch.commands,
-    );
-    let limit = dynamics.turn_rate_limit;
+    scratch.field.command(control, control.rho, control.omega0);
     for (k, o) in out.iter_mut().enumerate().take(states.len()) {
-        let (u, saturated) = turn_rate(scratch.commands[k], scratch.gains[k], scratch.drifts[k], limit);
+        let ([x, y, u], saturated) = scratch.field.derivative(k, dynamics.turn_rate_limit);
         scratch.saturated[k] |= saturated;
-        let [x, y] = derivative_xy(scratch.heading[k], scratch.truth[k]);
         *o = VehicleState { x, y, theta: u };
     }
 }
