@@ -17,7 +17,7 @@ NEXTEST := $(shell $(CARGO) nextest --version >/dev/null 2>&1 && echo yes)
 # mid-segment failure and panic tests.
 TEST_FEATURES := --features env_core/fault-injection,env_server/fault-injection
 
-.PHONY: bench-remote bench-criterion fixtures bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
+.PHONY: bench-ab bench-remote bench-criterion fixtures bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-15s %s\n", $$1, $$2}'
@@ -91,6 +91,9 @@ bench: develop ## Every speed target in one run: criterion, NumPy (agreement fir
 bench-remote: develop ## Steps/s through an env_server against in-process (batch 1, 16; paper, cheap) and one round trip; bench/remote.json (~1 min)
 	$(CARGO) build $(PROFILE) --locked -p env_server
 	$(VPY) benches/bench_remote.py
+
+bench-ab: ## Old revision against the working tree, side by side: planner sweep, segment, env step (make bench-ab OLD=5dace22)
+	bash benches/ab_compare.sh $(OLD) 3
 
 bench-criterion: ## All criterion benchmarks of the workspace
 	$(CARGO) bench --locked --workspace

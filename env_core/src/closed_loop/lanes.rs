@@ -106,6 +106,15 @@ struct StepVehicles<'a, F: FlowModel>(&'a mut ClosedLoop<F>);
 /// A vehicle field evaluation: `(ẋ, ẏ, θ̇)` per lane, and the saturation and clip masks.
 type Field = ([V; 3], <V as Real>::Mask, <V as Real>::Mask);
 
+/// [`wrap_angle`] of every lane (the scalar function, lane by lane, only when some lane
+/// left `[−π, π)`: rare, and the same bits).
+#[inline(always)]
+fn wrap_lanes<const W: usize>(th: Lanes<W>) -> Lanes<W> {
+    use std::f64::consts::PI;
+    let outside = Lanes::<W>::or(th.less(Lanes::splat(-PI)), Lanes::<W>::less_eq(Lanes::splat(PI), th));
+    if Lanes::<W>::any(outside) { Lanes::<W>::from_fn(|i| wrap_angle(th.0[i])) } else { th }
+}
+
 /// An RK4 probe state `s + fh · k`.
 #[inline(always)]
 fn probe(s: [V; 3], k: &[V; 3], fh: f64) -> [V; 3] {
@@ -168,7 +177,7 @@ impl<F: FlowModel> SimdKernel for StepVehicles<'_, F> {
         let (control, dynamics) = (&l.control, l.dynamics);
         let ctx = VehicleField { truth, estimate, shared, informed, n, control, dynamics };
         let h = dynamics.dt;
-        let (x, y, mut th, saturated, clipped) = match dynamics.integrator {
+        let (x, y, th, saturated, clipped) = match dynamics.integrator {
             Integrator::Euler => {
                 let ([dx, dy, du], sat, clip) = ctx.eval(x, y, th, cached);
                 let hs = V::splat(h);
@@ -193,11 +202,7 @@ impl<F: FlowModel> SimdKernel for StepVehicles<'_, F> {
                 )
             }
         };
-        use std::f64::consts::PI;
-        let outside = V::or(th.less(V::splat(-PI)), V::less_eq(V::splat(PI), th));
-        if V::any(outside) {
-            th = V::from_fn(|k| wrap_angle(th.0[k]));
-        }
+        let th = wrap_lanes(th);
         for (k, s) in l.states.iter_mut().enumerate() {
             (s.x, s.y, s.theta) = (x.0[k], y.0[k], th.0[k]);
         }
@@ -324,15 +329,8 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
                 }
             }
         }
-        use std::f64::consts::PI;
         for th in &mut self.states.th {
-            let outside = Lanes::<W>::or(
-                th.less(Lanes::<W>::splat(-PI)),
-                Lanes::<W>::less_eq(Lanes::<W>::splat(PI), *th),
-            );
-            if Lanes::<W>::any(outside) {
-                *th = Lanes::<W>::from_fn(|i| wrap_angle(th.0[i]));
-            }
+            *th = wrap_lanes(*th);
         }
         self.cached = false;
     }
