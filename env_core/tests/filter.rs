@@ -652,8 +652,8 @@ fn log_marginal_2d_is_the_log_of_the_pairwise_marginal_mass() {
     }
 }
 
-/// The summary's full pass over the grid, as it was before the amplitude path skipped the
-/// rows far below the MAP: `(Σ e, Σ e d)` and the marginal masses.
+/// The summary by the definition: one scalar pass over the materialised log posterior in
+/// flat order with libm's `exp`, `(entropy, marginals)`.
 fn reference_summary(filter: &GridFilter) -> (f64, Vec<Vec<f64>>) {
     let mut mass = vec![0.0; filter.len()];
     filter.raw_log_posterior_into(&mut mass);
@@ -683,20 +683,40 @@ fn reference_summary(filter: &GridFilter) -> (f64, Vec<Vec<f64>>) {
     (entropy.max(0.0), marginals)
 }
 
+/// The amplitude path's summary (one lane pass over the accumulators, rows and lanes of
+/// zero mass skipped, `e = 0` below `e⁻⁷⁰⁸`) equals the definition to rounding, from the
+/// flat prior to a sharp posterior, on the paper's grid and on one whose inner axis is not
+/// a multiple of the lane count.
 #[test]
-fn summary_skipping_far_rows_is_bit_identical_to_the_full_pass() {
+fn summary_mass_pass_matches_the_full_pass() {
     let truth = [30.0, 0.5, 0.8];
-    let mut rng = Rng::seed_from_u64(77);
-    let mut filter = GridFilter::new(RankineVortex, &FilterConfig::default()).unwrap();
-    let mut circles = Circles::new();
-    for step in 0..600 {
-        circles.step(&truth, 0.1, &mut rng);
-        filter.update(&circles.positions, &circles.measurements).unwrap();
-        if step % 50 == 0 || step < 5 {
-            let (entropy, marginals) = reference_summary(&filter);
-            let s = filter.summary();
-            assert_eq!(s.entropy.to_bits(), entropy.to_bits(), "entropy at step {step}");
-            assert_eq!(s.marginals, marginals, "marginals at step {step}");
+    let odd = vec![GridAxis::new(5.0, 60.0, 13), GridAxis::new(0.0, 2.0, 17), GridAxis::new(0.0, 1.5, 7)];
+    for axes in [FilterConfig::default().grid.axes, odd] {
+        let mut rng = Rng::seed_from_u64(77);
+        let mut filter = GridFilter::new(RankineVortex, &config(axes, 0.1, FilterPath::Amplitude)).unwrap();
+        let mut circles = Circles::new();
+        for step in 0..600 {
+            if step % 50 == 0 || step < 5 {
+                let (entropy, marginals) = reference_summary(&filter);
+                let s = filter.summary();
+                let tol = 1e-12 * (1.0 + entropy.abs());
+                assert!(
+                    (s.entropy - entropy).abs() < tol,
+                    "entropy at step {step}: {} vs {entropy}",
+                    s.entropy
+                );
+                for (d, (got, want)) in s.marginals.iter().zip(&marginals).enumerate() {
+                    assert_eq!(got.len(), want.len());
+                    for (k, (g, w)) in got.iter().zip(want).enumerate() {
+                        assert!(
+                            (g - w).abs() <= 1e-13 + 1e-12 * w,
+                            "marginal {d}[{k}] at step {step}: {g} vs {w}"
+                        );
+                    }
+                }
+            }
+            circles.step(&truth, 0.1, &mut rng);
+            filter.update(&circles.positions, &circles.measurements).unwrap();
         }
     }
 }

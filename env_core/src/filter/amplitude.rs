@@ -19,8 +19,9 @@
 use super::grid::{GridAxis, stride, unravel_iter};
 use super::map_search::{Dormancy, RowHint, SkipTest};
 use super::rankine_kernel::RankineKernel;
-use super::{FilterConfig, TwoLevel, clamp_log};
+use super::{FilterConfig, LOG_CEIL, LOG_FLOOR, TwoLevel, clamp_log};
 use crate::flow::{AmplitudeKernel, FlowModel, RankineVortex, Vec2};
+use crate::lanes::{Lanes, Mask, Real, SimdKernel, exp, with_simd};
 
 /// Log posterior of the amplitude path at amplitude `v`, from the accumulators `a`, `b`
 /// and half the measurement-only sum `half_c = ½ Σ α̃ᵀ Σ⁻¹ α̃`: eq. (25) as
@@ -195,72 +196,155 @@ impl AmpCore {
     }
 }
 
-/// Amplitude path for any amplitude model, eq. (25) with `g = f(r; Ω' with Ω_a = 1)`:
-/// `A += gᵀ Σ⁻¹ g`, `B += gᵀ Σ⁻¹ α̃` at every node `j` of the grid of `Ω'`
-/// (`reduced_shape`: the grid's shape with `n_a = 1`), `O(Π_{i≠a} nᵢ · N)` per update.
-impl AmpCore {
-    /// The summary's pass over the grid: `e = exp(L − max)` of every node into `out` (flat
-    /// grid order) and `(Σ e, Σ e (L − max))` summed in flat order, `max` the largest
-    /// (clamped) log posterior (the MAP node's value).
-    ///
-    /// A row of `Ω'` whose every computed value lies below `t = max − 1000` (the MAP
-    /// search's [`SkipTest`], which bounds the computed values of a row by its peak) has
-    /// `L − max < −800` at every node, where [`exp_rel`](super::exp_rel) gives exactly 0:
-    /// its nodes are written as 0 without evaluation. Adding those zeros leaves both sums
-    /// unchanged, so the result is bit-identical to the full pass. No skip when `max` is
-    /// so large that `max − t` is not about 1000 (then every row is evaluated).
-    ///
-    /// `zero[o]` is set when the whole span `o` of the outer axes (`n_a · inner`
-    /// consecutive nodes) was written as 0 that way, so that the summary can skip it.
-    pub(super) fn exp_mass_into(
-        &self,
-        v: &[f64],
-        max: f64,
-        out: &mut [f64],
-        zero: &mut Vec<bool>,
-    ) -> (f64, f64) {
-        zero.clear();
-        zero.resize(self.outer, false);
-        let nv = v.len();
-        let inner = self.inner;
-        let half_c = self.half_c();
-        let t = max - 1000.0;
-        let test = (max - t >= 800.0).then(|| SkipTest::new(t, half_c, self.v_abs_max));
-        let mut live = vec![true; inner];
-        let (mut sum, mut weighted) = (0.0, 0.0);
-        for o in 0..self.outer {
-            let mut any = false;
-            for (i, l) in live.iter_mut().enumerate() {
-                let j = o * inner + i;
-                *l = test.is_none_or(|t| !t.skips(self.a.get(j), self.b.get(j)));
-                any |= *l;
-            }
-            let block = &mut out[o * nv * inner..(o + 1) * nv * inner];
-            if !any {
-                block.fill(0.0);
-                zero[o] = true;
-                continue;
-            }
-            for (iv, &vv) in v.iter().enumerate() {
-                let dst = &mut block[iv * inner..(iv + 1) * inner];
-                for (i, d) in dst.iter_mut().enumerate() {
-                    if !live[i] {
-                        *d = 0.0;
-                        continue;
-                    }
-                    let j = o * inner + i;
-                    let diff = amp_log(vv, self.a.get(j), self.b.get(j), half_c) - max;
-                    let e = super::exp_rel(diff);
-                    sum += e;
-                    weighted += e * diff;
-                    *d = e;
-                }
-            }
-        }
-        (sum, weighted)
+/// The posterior mass of the amplitude path summed the ways the summary needs it
+/// ([`AmpCore::mass_sums`]): `e = exp(L − max)` over every node, by span of the outer axes,
+/// by amplitude node and by index of the inner axes.
+#[derive(Clone, Debug, Default)]
+pub(super) struct MassSums {
+    /// `Σ e` over each span `o` of the outer axes (the `n_a · inner` nodes of `o`).
+    pub(super) outer: Vec<f64>,
+    /// `Σ e` at each amplitude node.
+    pub(super) amp: Vec<f64>,
+    /// `Σ e` at each flat index of the inner axes.
+    pub(super) inner: Vec<f64>,
+    /// `S = Σ e` (the sum of `outer`, in order).
+    pub(super) sum: f64,
+    /// `T = Σ e (L − max)`.
+    pub(super) weighted: f64,
+}
+
+/// Lanes of the summary's mass pass.
+const MASS_LANES: usize = 4;
+type MassLanes = Lanes<MASS_LANES>;
+
+/// [`AmpCore::mass_sums`] as a [`SimdKernel`].
+struct MassPass<'a> {
+    core: &'a AmpCore,
+    v: &'a [f64],
+    max: f64,
+}
+
+impl SimdKernel for MassPass<'_> {
+    type Output = MassSums;
+    #[inline(always)]
+    fn run(self) -> MassSums {
+        self.core.mass_sums_here(self.v, self.max)
     }
 }
 
+/// `clamp_log` lane by lane (NaN to the floor), the same bits as [`clamp_log`] per lane.
+#[inline(always)]
+fn clamp_log_lanes<T: Real>(x: T) -> T {
+    let x = T::select(T::less_eq(T::splat(LOG_FLOOR), x), x, T::splat(LOG_FLOOR));
+    T::select(T::less_eq(x, T::splat(LOG_CEIL)), x, T::splat(LOG_CEIL))
+}
+
+/// The lanes of `x` added in lane order.
+#[inline(always)]
+fn lane_sum<const W: usize>(x: Lanes<W>) -> f64 {
+    x.0.iter().fold(0.0, |s, &e| s + e)
+}
+
+impl AmpCore {
+    /// The summary's pass over the grid (no grid-sized buffer): the mass
+    /// `e = exp(L − max)` of every node, `L` by [`amp_log`] at the amplitude nodes `v` and
+    /// `max` the largest (clamped) log posterior (the MAP node's value), summed as
+    /// [`MassSums`] says.
+    ///
+    /// `e` is [`lanes::exp`](crate::lanes::exp) (within 1 ulp of libm's) where
+    /// `L − max ≥ −708`, and exactly 0 below (mass under `e⁻⁷⁰⁸ ≈ 3·10⁻³⁰⁸` of the MAP
+    /// node's). Evaluated [`MASS_LANES`] nodes of the inner axes at a time, compiled for
+    /// AVX2 where available (the same bits: [`with_simd`]); each sum is accumulated in a
+    /// fixed order (lanes, then lanes in order), so the result does not depend on the
+    /// instruction set. Nodes of zero mass are not evaluated (adding their exact zeros
+    /// would leave every sum unchanged): a row of `Ω'` whose every computed value lies
+    /// below `max − 1000` (the MAP search's [`SkipTest`]), a whole span of such rows, and
+    /// a group of lanes all below `−708`.
+    pub(super) fn mass_sums(&self, v: &[f64], max: f64) -> MassSums {
+        with_simd(MassPass { core: self, v, max })
+    }
+
+    /// [`AmpCore::mass_sums`], compiled inside [`MassPass`]'s kernel.
+    #[inline(always)]
+    fn mass_sums_here(&self, v: &[f64], max: f64) -> MassSums {
+        const W: usize = MASS_LANES;
+        let s = MassLanes::splat;
+        let inner = self.inner;
+        let groups = inner.div_ceil(W);
+        let half_c = self.half_c();
+        let t = max - 1000.0;
+        let test = (max - t >= 800.0).then(|| SkipTest::new(t, half_c, self.v_abs_max));
+        let mut out = MassSums {
+            outer: vec![0.0; self.outer],
+            amp: vec![0.0; v.len()],
+            inner: vec![0.0; inner],
+            sum: 0.0,
+            weighted: 0.0,
+        };
+        // One span of the outer axes at a time: its rows' `A`, `B` and live flags in lanes
+        // (the lanes past `inner` are dead), and the inner sums in lanes.
+        let (mut a, mut b) = (vec![s(0.0); groups], vec![s(0.0); groups]);
+        let mut live = vec![Mask([0; W]); groups];
+        let mut inner_sum = vec![s(0.0); groups];
+        let mut weighted = s(0.0);
+        let (half_c_l, max_l, floor) = (s(half_c), s(max), s(-708.0));
+        for o in 0..self.outer {
+            let mut any = false;
+            for (g, ((ag, bg), lg)) in a.iter_mut().zip(b.iter_mut()).zip(live.iter_mut()).enumerate() {
+                for k in 0..W {
+                    let i = g * W + k;
+                    let (aj, bj, on) = if i < inner {
+                        let j = o * inner + i;
+                        let (aj, bj) = (self.a.get(j), self.b.get(j));
+                        (aj, bj, test.is_none_or(|t| !t.skips(aj, bj)))
+                    } else {
+                        (0.0, 0.0, false)
+                    };
+                    ag.0[k] = aj;
+                    bg.0[k] = bj;
+                    lg.0[k] = if on { !0 } else { 0 };
+                    any |= on;
+                }
+            }
+            if !any {
+                continue;
+            }
+            let mut span = 0.0;
+            for (&vv, amp) in v.iter().zip(out.amp.iter_mut()) {
+                // `amp_log`'s formula, lane by lane: `v b − ½v² a − ½C`, clamped.
+                let (vl, half_v2) = (s(vv), s(0.5 * (vv * vv)));
+                let mut line = s(0.0);
+                for g in 0..groups {
+                    let d = clamp_log_lanes(vl * b[g] - half_v2 * a[g] - half_c_l) - max_l;
+                    let on = MassLanes::and(live[g], MassLanes::less_eq(floor, d));
+                    if !MassLanes::any(on) {
+                        continue;
+                    }
+                    let e = MassLanes::select(on, exp(d), s(0.0));
+                    line = line + e;
+                    inner_sum[g] = inner_sum[g] + e;
+                    weighted = weighted + e * d;
+                }
+                let l = lane_sum(line);
+                span += l;
+                *amp += l;
+            }
+            out.outer[o] = span;
+        }
+        for (g, x) in inner_sum.iter().enumerate() {
+            for (k, &e) in x.0.iter().enumerate().take(inner.saturating_sub(g * W)) {
+                out.inner[g * W + k] = e;
+            }
+        }
+        out.sum = out.outer.iter().fold(0.0, |acc, &x| acc + x);
+        out.weighted = lane_sum(weighted);
+        out
+    }
+}
+
+/// Amplitude path for any amplitude model, eq. (25) with `g = f(r; Ω' with Ω_a = 1)`:
+/// `A += gᵀ Σ⁻¹ g`, `B += gᵀ Σ⁻¹ α̃` at every node `j` of the grid of `Ω'`
+/// (`reduced_shape`: the grid's shape with `n_a = 1`), `O(Π_{i≠a} nᵢ · N)` per update.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn shape_update(
     model: &dyn FlowModel,

@@ -89,25 +89,25 @@ impl AmpCore {
                 lo = hi;
                 continue;
             }
-            // Branch-free test of a whole chunk first: nearly all chunks are skipped.
-            let all_skip = if hi - lo == SKIP_CHUNK {
-                let chunk = |x| chunk_at(x, lo);
-                test.skips_chunk(chunk(at), chunk(ab), chunk(bt), chunk(bb))
-            } else {
-                (lo..hi).fold(true, |all, j| all & test.skips(at[j] + ab[j], bt[j] + bb[j]))
-            };
-            if !all_skip {
-                for j in lo..hi {
-                    if j == seed || test.skips(at[j] + ab[j], bt[j] + bb[j]) {
-                        continue;
-                    }
-                    let (flat, l) = row_argmax(c, &rows, j, half_c);
-                    if l > best_l || (l == best_l && flat < best) {
-                        best = flat;
-                        best_l = l;
-                        test = SkipTest::new(best_l, half_c, c.v_abs_max);
-                        asleep_below = dormancy.threshold(best_l);
-                    }
+            // Branch-free test of a whole chunk first (nearly all chunks are skipped), as a
+            // bit mask of the rows that may reach the best: only those are visited, without
+            // a branch per row.
+            let mut live = test.live_rows(at, ab, bt, bb, lo, hi);
+            let all_skip = live == 0;
+            if (lo..hi).contains(&seed) {
+                live &= !(1 << (seed - lo));
+            }
+            while live != 0 {
+                let j = lo + live.trailing_zeros() as usize;
+                live &= live - 1;
+                let (flat, l) = row_argmax(c, &rows, j, half_c);
+                if l > best_l || (l == best_l && flat < best) {
+                    best = flat;
+                    best_l = l;
+                    test = SkipTest::new(best_l, half_c, c.v_abs_max);
+                    asleep_below = dormancy.threshold(best_l);
+                    // The rows left to visit, against the new best.
+                    live &= test.live_rows(at, ab, bt, bb, lo, hi);
                 }
             }
             // Only a chunk below the best can fall asleep: the others hold a row within
@@ -158,6 +158,7 @@ impl SimdKernel for MapSearch<'_> {
 
 /// Rows tested at once by the MAP search of the amplitude path.
 pub(super) const SKIP_CHUNK: usize = 32;
+const _: () = assert!(SKIP_CHUNK <= 32, "a chunk's live rows are the bits of a u32");
 
 /// `x[lo..lo + SKIP_CHUNK]` as an array.
 #[inline(always)]
@@ -205,21 +206,22 @@ impl SkipTest {
         (b * b < rhs) & (a > 0.0)
     }
 
-    /// [`SkipTest::skips`] for every row of a chunk (`a = at + ab`, `b = bt + bb`), a fixed
-    /// trip count the compiler vectorises.
+    /// Bit `i` set when row `lo + i` (`a = at + ab`, `b = bt + bb`) is not skipped
+    /// ([`SkipTest::skips`]), for the chunk `lo..hi` (at most [`SKIP_CHUNK`] rows): on a
+    /// whole chunk, a fixed trip count the compiler vectorises. (A method, not a closure,
+    /// so that it is compiled inside the AVX2 kernel.)
     #[inline(always)]
-    fn skips_chunk(
-        &self,
-        at: &[f64; SKIP_CHUNK],
-        ab: &[f64; SKIP_CHUNK],
-        bt: &[f64; SKIP_CHUNK],
-        bb: &[f64; SKIP_CHUNK],
-    ) -> bool {
-        let mut all = true;
-        for i in 0..SKIP_CHUNK {
-            all &= self.skips(at[i] + ab[i], bt[i] + bb[i]);
+    fn live_rows(&self, at: &[f64], ab: &[f64], bt: &[f64], bb: &[f64], lo: usize, hi: usize) -> u32 {
+        let bit = |j: usize, a: f64, b: f64| u32::from(!self.skips(a, b)) << j;
+        if hi - lo < SKIP_CHUNK {
+            return (lo..hi).fold(0, |m, j| m | bit(j - lo, at[j] + ab[j], bt[j] + bb[j]));
         }
-        all
+        let (at, ab, bt, bb) = (chunk_at(at, lo), chunk_at(ab, lo), chunk_at(bt, lo), chunk_at(bb, lo));
+        let mut live = 0;
+        for i in 0..SKIP_CHUNK {
+            live |= bit(i, at[i] + ab[i], bt[i] + bb[i]);
+        }
+        live
     }
 }
 
@@ -396,7 +398,7 @@ impl<'a> RowSearch<'a> {
     /// five nodes around `n` can hold the computed maximum, and scanning them gives the
     /// same index as scanning the row; otherwise (tiny `a`, huge values, non-finite sums,
     /// a short or degenerate axis) the whole row is scanned.
-    #[inline]
+    #[inline(always)]
     pub(super) fn argmax(&self, a: f64, b: f64, half_c: f64) -> (usize, f64) {
         let n = self.v.len();
         if !(self.window_ok && a > 0.0 && a.is_finite() && b.is_finite() && half_c.is_finite()) {

@@ -7,13 +7,25 @@
 
 use super::GridAxis;
 use crate::flow::{RankineVortex, Vec2};
-use crate::lanes::{SimdKernel, with_simd};
+use crate::lanes::{F8, SimdKernel, exp, with_simd};
 
 /// Bounds inside which the factors `‖r‖^(−μ)`, `r_j^μ` (and their squares) are used.
 const FACTOR_RANGE: std::ops::RangeInclusive<f64> = 1e-100..=1e100;
 
 /// Spacing of the exactly computed anchors of `‖r‖^(−μ_l)` along a long `μ` axis.
 const POW_ANCHOR: usize = 8;
+
+/// Anchors computed in one batch of lanes (a `μ` axis of up to 256 nodes).
+const MAX_ANCHORS: usize = 32;
+
+/// `dst[i] = exp(arg(i))` by [`exp`] eight lanes at a time.
+#[inline(always)]
+fn exp_lanes_into(dst: &mut [f64], arg: impl Fn(usize) -> f64) {
+    for (c, chunk) in dst.chunks_mut(8).enumerate() {
+        let x = F8::from_fn(|k| if k < chunk.len() { arg(c * 8 + k) } else { 0.0 });
+        chunk.copy_from_slice(&exp(x).0[..chunk.len()]);
+    }
+}
 
 /// [`RankineKernel::update`] as a [`SimdKernel`].
 struct KernelUpdate<'a> {
@@ -107,23 +119,38 @@ impl RankineKernel {
 
     /// `pow_rad[l] = ‖r‖^(−μ_l) = exp(−μ_l ln ‖r‖)`. On long axes, as the product of an
     /// anchor every [`POW_ANCHOR`] nodes and the powers `exp(−i dμ ln ‖r‖)`, `i <`
-    /// [`POW_ANCHOR`]: `n_μ / 8 + 8` calls to `exp` instead of `n_μ`, one more rounding.
+    /// [`POW_ANCHOR`]: `n_μ / 8 + 8` exponentials instead of `n_μ`, one more rounding. The
+    /// exponentials are [`lanes::exp`](crate::lanes::exp) eight at a time (within 1 ulp
+    /// of libm's; arguments outside `[−708, 709]` give factors outside [`FACTOR_RANGE`],
+    /// which the caller detects).
     #[inline(always)]
     fn fill_pow_rad(&mut self, ln_rad: f64) {
         let n = self.mu.len();
         if n < 2 * POW_ANCHOR {
-            for (pr, &mu) in self.pow_rad.iter_mut().zip(&self.mu) {
-                *pr = (-mu * ln_rad).exp();
-            }
+            let mu = &self.mu;
+            exp_lanes_into(&mut self.pow_rad, |l| -mu[l] * ln_rad);
             return;
         }
         let mut small = [0.0; POW_ANCHOR];
-        for (i, s) in small.iter_mut().enumerate() {
-            *s = (-(i as f64) * self.dmu * ln_rad).exp();
+        exp_lanes_into(&mut small, |i| -(i as f64) * self.dmu * ln_rad);
+        let mut anchors = [0.0; MAX_ANCHORS];
+        let n_anchors = n.div_ceil(POW_ANCHOR);
+        if n_anchors > MAX_ANCHORS {
+            // A μ axis of more than MAX_ANCHORS · POW_ANCHOR nodes: one anchor at a time.
+            for (chunk, anchor_mu) in
+                self.pow_rad.chunks_mut(POW_ANCHOR).zip(self.mu.iter().step_by(POW_ANCHOR))
+            {
+                let mut anchor = [0.0];
+                exp_lanes_into(&mut anchor, |_| -anchor_mu * ln_rad);
+                for (pr, s) in chunk.iter_mut().zip(small) {
+                    *pr = anchor[0] * s;
+                }
+            }
+            return;
         }
-        for (chunk, anchor_mu) in self.pow_rad.chunks_mut(POW_ANCHOR).zip(self.mu.iter().step_by(POW_ANCHOR))
-        {
-            let anchor = (-anchor_mu * ln_rad).exp();
+        let mu = &self.mu;
+        exp_lanes_into(&mut anchors[..n_anchors], |c| -mu[c * POW_ANCHOR] * ln_rad);
+        for (chunk, anchor) in self.pow_rad.chunks_mut(POW_ANCHOR).zip(anchors) {
             for (pr, s) in chunk.iter_mut().zip(small) {
                 *pr = anchor * s;
             }

@@ -39,37 +39,59 @@ impl PosteriorSummary {
 
 impl GridFilter {
     /// MAP, mean, standard deviation, marginals and entropy in one pass over the grid
-    /// (allocates one grid-sized buffer; call it when a summary is needed, not per
-    /// measurement).
+    /// (call it when a summary is needed, not per measurement).
     pub fn summary(&self) -> PosteriorSummary {
         let mut out = PosteriorSummary::default();
         self.summary_into(&mut Vec::new(), &mut out);
         out
     }
 
-    /// [`GridFilter::summary`] into `out`, with `scratch` as the grid-sized working buffer:
-    /// once both have been sized by a first call, no allocation (the env calls this once
-    /// per decision).
+    /// [`GridFilter::summary`] into `out`, with `scratch` as the grid-sized working buffer
+    /// of the generic path (once sized by a first call, not allocated again). The
+    /// amplitude path needs no grid buffer: one pass over its accumulators
+    /// (`AmpCore::mass_sums`, a few vectors of the axes' lengths). The env calls this once
+    /// per decision and at reset.
     pub fn summary_into(&self, scratch: &mut Vec<f64>, out: &mut PosteriorSummary) {
-        scratch.resize(self.len, 0.0);
-        let mass = &mut scratch[..];
         let map_index = self.map_index();
-        // One pass: e = exp(L − max), S = Σ e, T = Σ e (L − max); p = e / S and
-        // H = −Σ p ln p = ln S − T / S. The amplitude path skips the rows far below the
-        // MAP (bit-identical: `AmpCore::exp_mass_into`).
-        // Spans of `span` consecutive nodes known to be all zero (amplitude path).
-        let mut zero = Vec::new();
-        let mut span = self.len;
+        let m = self.shape.len();
+        out.marginals.resize_with(m, Vec::new);
+        for (marg, &n) in out.marginals.iter_mut().zip(&self.shape) {
+            marg.clear();
+            marg.resize(n, 0.0);
+        }
+        // e = exp(L − max), S = Σ e, T = Σ e (L − max); p = e / S and
+        // H = −Σ p ln p = ln S − T / S. The marginals are first summed in `e`, then scaled.
         let (sum, weighted) = match &self.core {
             Core::Amplitude(c) => {
+                // One pass over the accumulators, no grid buffer (`AmpCore::mass_sums`).
                 let v = &self.nodes[c.axis];
                 let iv = (map_index / c.inner) % v.len();
                 let j = (map_index / c.inner / v.len()) * c.inner + map_index % c.inner;
                 let max = amp_log(v[iv], c.a.get(j), c.b.get(j), c.half_c());
-                span = v.len() * c.inner;
-                c.exp_mass_into(v, max, mass, &mut zero)
+                let sums = c.mass_sums(v, max);
+                // The outer spans and the inner indices are row-major over the axes
+                // before and after the amplitude axis.
+                let (before, after) = (&self.shape[..c.axis], &self.shape[c.axis + 1..]);
+                for (d, marg) in out.marginals.iter_mut().enumerate() {
+                    if d == c.axis {
+                        marg.copy_from_slice(&sums.amp);
+                        continue;
+                    }
+                    let (axes, d_in, span_sums) = if d < c.axis {
+                        (before, d, &sums.outer)
+                    } else {
+                        (after, d - c.axis - 1, &sums.inner)
+                    };
+                    let inner = stride(axes, d_in);
+                    for (k, &x) in span_sums.iter().enumerate() {
+                        marg[(k / inner) % axes[d_in]] += x;
+                    }
+                }
+                (sums.sum, sums.weighted)
             }
             Core::Generic { .. } => {
+                scratch.resize(self.len, 0.0);
+                let mass = &mut scratch[..];
                 self.raw_log_posterior_into(mass);
                 let max = mass.iter().copied().fold(LOG_FLOOR, f64::max);
                 let (mut sum, mut weighted) = (0.0, 0.0);
@@ -80,48 +102,23 @@ impl GridFilter {
                     weighted += e * d;
                     *l = e;
                 }
+                for (d, marg) in out.marginals.iter_mut().enumerate() {
+                    let (n, inner) = (self.shape[d], stride(&self.shape, d));
+                    // Bin i of axis d sums the chunks k ≡ i (mod n) in increasing k.
+                    for block in mass.chunks_exact(n * inner) {
+                        for (mi, chunk) in marg.iter_mut().zip(block.chunks_exact(inner)) {
+                            *mi += chunk.iter().sum::<f64>();
+                        }
+                    }
+                }
                 (sum, weighted)
             }
         };
-        // Whether nodes `[lo, lo + n)` lie in one all-zero span: their mass is exactly 0,
-        // and adding exact zeros leaves every sum below unchanged (bit-identical).
-        let is_zero = |lo: usize, n: usize| {
-            n > 0 && n <= span && lo / span == (lo + n - 1) / span && zero.get(lo / span) == Some(&true)
-        };
         let inv = 1.0 / sum;
-        for (k, block) in mass.chunks_mut(span).enumerate() {
-            if !is_zero(k * span, block.len()) {
-                for p in block {
-                    *p *= inv;
-                }
-            }
+        for p in out.marginals.iter_mut().flatten() {
+            *p *= inv;
         }
         let entropy = sum.ln() - weighted * inv;
-        let m = self.shape.len();
-        out.marginals.resize_with(m, Vec::new);
-        for d in 0..m {
-            let n = self.shape[d];
-            let inner = stride(&self.shape, d);
-            let marg = &mut out.marginals[d];
-            marg.clear();
-            marg.resize(n, 0.0);
-            // Bin i of axis d sums the chunks k ≡ i (mod n) in increasing k, as
-            // `marg[k % n] += Σ chunk_k` does, without a division per chunk.
-            // Spans of zero mass skipped whole (a block, or a chunk of one).
-            for (kb, block) in mass.chunks_exact(n * inner).enumerate() {
-                let lo = kb * n * inner;
-                if is_zero(lo, n * inner) {
-                    continue;
-                }
-                // (Short chunks are summed without the test, which would cost more.)
-                let check = inner >= 8 && span < self.len;
-                for (i, (mi, chunk)) in marg.iter_mut().zip(block.chunks_exact(inner)).enumerate() {
-                    if !(check && is_zero(lo + i * inner, inner)) {
-                        *mi += chunk.iter().sum::<f64>();
-                    }
-                }
-            }
-        }
         out.mean.resize(m, 0.0);
         out.std_dev.resize(m, 0.0);
         for d in 0..m {
