@@ -33,6 +33,15 @@ pub(super) fn amp_log(v: f64, a: f64, b: f64, half_c: f64) -> f64 {
     clamp_log(v * b - 0.5 * (v * v) * a - half_c)
 }
 
+/// [`amp_log`] lane by lane: the same operations in the same order, and the clamp by
+/// selects (NaN to the floor), so every lane carries [`amp_log`]'s bits.
+#[inline(always)]
+pub(super) fn amp_log_lanes<T: Real>(v: T, a: T, b: T, half_c: T) -> T {
+    let x = v * b - T::splat(0.5) * (v * v) * a - half_c;
+    let x = T::select(T::less_eq(T::splat(LOG_FLOOR), x), x, T::splat(LOG_FLOOR));
+    T::select(T::less_eq(x, T::splat(LOG_CEIL)), x, T::splat(LOG_CEIL))
+}
+
 /// Shape kernel of the amplitude path: how `g(r; Ω')` is obtained.
 #[derive(Clone, Debug)]
 pub(super) enum Kernel {
@@ -232,13 +241,6 @@ impl SimdKernel for MassPass<'_> {
     }
 }
 
-/// `clamp_log` lane by lane (NaN to the floor), the same bits as [`clamp_log`] per lane.
-#[inline(always)]
-fn clamp_log_lanes<T: Real>(x: T) -> T {
-    let x = T::select(T::less_eq(T::splat(LOG_FLOOR), x), x, T::splat(LOG_FLOOR));
-    T::select(T::less_eq(x, T::splat(LOG_CEIL)), x, T::splat(LOG_CEIL))
-}
-
 /// The lanes of `x` added in lane order.
 #[inline(always)]
 fn lane_sum<const W: usize>(x: Lanes<W>) -> f64 {
@@ -311,11 +313,10 @@ impl AmpCore {
             }
             let mut span = 0.0;
             for (&vv, amp) in v.iter().zip(out.amp.iter_mut()) {
-                // `amp_log`'s formula, lane by lane: `v b − ½v² a − ½C`, clamped.
-                let (vl, half_v2) = (s(vv), s(0.5 * (vv * vv)));
+                let vl = s(vv);
                 let mut line = s(0.0);
                 for g in 0..groups {
-                    let d = clamp_log_lanes(vl * b[g] - half_v2 * a[g] - half_c_l) - max_l;
+                    let d = amp_log_lanes(vl, a[g], b[g], half_c_l) - max_l;
                     let on = MassLanes::and(live[g], MassLanes::less_eq(floor, d));
                     if !MassLanes::any(on) {
                         continue;
