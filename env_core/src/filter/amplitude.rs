@@ -374,3 +374,35 @@ pub(super) fn shape_update(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lanes::F4;
+
+    /// `amp_log_lanes` carries `amp_log`'s bits in every lane, clamped and NaN inputs
+    /// included (the summary's mass pass and the MAP search must agree on the MAP's value).
+    #[test]
+    fn amp_log_lanes_gives_the_scalar_bits() {
+        let values =
+            [0.0, -0.0, 1e-300, 0.37, -2.5, 7.0, 1e150, -1e200, f64::INFINITY, f64::NEG_INFINITY, f64::NAN];
+        let mut n = 0;
+        for &v in &values {
+            for &a in &values {
+                for &b in &values {
+                    let c = [0.0, 3.5, -1e299, f64::NAN];
+                    let l = amp_log_lanes(F4::splat(v), F4::splat(a), F4::splat(b), crate::lanes::Lanes(c));
+                    for (k, &half_c) in c.iter().enumerate() {
+                        assert_eq!(
+                            l.0[k].to_bits(),
+                            amp_log(v, a, b, half_c).to_bits(),
+                            "v {v} a {a} b {b} ½C {half_c}"
+                        );
+                        n += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(n, 4 * values.len().pow(3));
+    }
+}
