@@ -731,80 +731,100 @@ where
 /// runs in lockstep in one task, storing nothing.
 const SPLIT_MAX_VALUES: usize = 1 << 22;
 
-/// Runs per task of a split sweep: the closed loop's SIMD lane count, so that a task's runs
-/// step together ([`SystemRun::trajectories`]).
+/// A system's plan and runs, or why it has none.
+type Prepared<R> = Result<(Plan, Vec<R>)>;
+
+/// Runs per lane group of a split sweep: the closed loop's SIMD lane count, so that a
+/// group's runs step together ([`SystemRun::trajectories`]).
 const RUN_GROUP: usize = crate::closed_loop::lanes::LANES;
 
-/// [`empirical_gramian`] of every system, in parallel over every (system, run) pair (at
-/// most `max_values` stored outputs; else one lockstep task per system).
+/// Runs per task of a split sweep (whole systems; a larger system is a task of its own):
+/// three lane groups, e.g. four systems of six runs. A task's trajectories (about 1 MB for
+/// Table 1's) are freed when its gramians are done, so the sweep never holds all of them:
+/// allocating and first touching ~10 MB per sweep cost ~10 % of it in page faults.
+const TASK_RUNS: usize = 3 * RUN_GROUP;
+
+/// [`empirical_gramian`] of every system, in parallel over tasks of consecutive systems of
+/// at most [`TASK_RUNS`] runs in all (at most `max_values` stored outputs in all; else one
+/// lockstep task per system).
 ///
-/// Each run is simulated on its own (a task of rayon's pool) into its output trajectory;
+/// In a task, runs are simulated in groups of up to [`RUN_GROUP`] consecutive runs of the
+/// same length (SIMD lanes, [`SystemRun::trajectories`]) into their output trajectories;
 /// then each system's products are accumulated from the trajectories, grid point by grid
 /// point, by the same [`Accumulator`] as the lockstep pass: the same floating-point
 /// operations in the same order, so each result is bit-identical to [`empirical_gramian`]
-/// and independent of the number of threads (results are collected in order). 246 tasks
-/// of one run rather than 41 of six keep every core busy to the end of the sweep.
+/// and independent of the number of threads (results are collected in order).
 fn sweep_systems<S>(systems: Vec<Result<S>>, cfg: &GramianConfig, max_values: usize) -> Vec<Result<Gramian>>
 where
     S: PerturbedSystem + Send,
     S::Run: Send,
 {
-    let prepared: Vec<Result<(Plan, Vec<S::Run>)>> =
+    let prepared: Vec<Prepared<S::Run>> =
         systems.into_par_iter().map(|s| s.and_then(|s| prepare(&s, cfg))).collect();
     let values: usize =
         prepared.iter().flatten().map(|(plan, _)| plan.n_runs * (plan.steps + 1) * plan.p).sum();
     if values > max_values {
         return prepared.into_par_iter().map(|r| r.and_then(|(plan, runs)| lockstep(plan, runs))).collect();
     }
-    // One task per group of up to `RUN_GROUP` consecutive runs of the same length, in
-    // system order then run order.
-    let mut plans = Vec::with_capacity(prepared.len());
-    let mut tasks: Vec<(Vec<S::Run>, usize, usize)> = Vec::new();
+    let mut tasks: Vec<Vec<Prepared<S::Run>>> = Vec::new();
+    let mut task_runs = 0;
     for r in prepared {
+        let n = r.as_ref().map_or(0, |(plan, _)| plan.n_runs);
+        match tasks.last_mut() {
+            Some(task) if task_runs + n <= TASK_RUNS => task.push(r),
+            _ => {
+                task_runs = 0;
+                tasks.push(vec![r]);
+            }
+        }
+        task_runs += n;
+    }
+    tasks.into_par_iter().map(sweep_task).collect::<Vec<_>>().into_iter().flatten().collect()
+}
+
+/// One task of [`sweep_systems`]: the gramians of consecutive systems (their runs
+/// prepared), in order.
+fn sweep_task<R: SystemRun>(systems: Vec<Prepared<R>>) -> Vec<Result<Gramian>> {
+    // Lane groups of up to `RUN_GROUP` consecutive runs of the same length, in system
+    // order then run order. A group of 5-7 runs costs a whole group of eight lanes: split
+    // into four lanes and the rest.
+    let mut plans = Vec::with_capacity(systems.len());
+    let mut groups: Vec<(Vec<R>, usize, usize)> = Vec::new();
+    for r in systems {
         plans.push(r.map(|(plan, runs)| {
             for run in runs {
-                match tasks.last_mut() {
+                match groups.last_mut() {
                     Some((group, steps, p))
                         if group.len() < RUN_GROUP && (*steps, *p) == (plan.steps, plan.p) =>
                     {
                         group.push(run)
                     }
-                    _ => tasks.push((vec![run], plan.steps, plan.p)),
+                    _ => groups.push((vec![run], plan.steps, plan.p)),
                 }
             }
             plan
         }));
     }
-    // A group of 5-7 runs costs a whole group of eight lanes: split it into four lanes and
-    // the rest, two tasks of about half the work (Table 1's 246 runs are 30 × 8 + 6: both
-    // threads then end together).
     let half = RUN_GROUP / 2;
-    let tasks: Vec<(Vec<S::Run>, usize, usize)> = tasks
-        .into_iter()
-        .flat_map(|(mut group, steps, p)| {
-            let rest = (group.len() > half && group.len() < RUN_GROUP).then(|| group.split_off(half));
-            std::iter::once((group, steps, p)).chain(rest.map(|r| (r, steps, p)))
-        })
-        .collect();
-    let trajectories: Vec<Vec<f64>> = tasks
-        .into_par_iter()
-        .map(|(runs, steps, p)| SystemRun::trajectories(runs, steps, p))
-        .collect::<Vec<_>>()
-        .into_iter()
-        .flatten()
-        .collect();
+    let mut trajectories = Vec::new();
+    for (mut group, steps, p) in groups {
+        let rest = (group.len() > half && group.len() < RUN_GROUP).then(|| group.split_off(half));
+        trajectories.extend(SystemRun::trajectories(group, steps, p));
+        if let Some(rest) = rest {
+            trajectories.extend(SystemRun::trajectories(rest, steps, p));
+        }
+    }
     // Each system's trajectories, in order.
     let mut rest = trajectories.into_iter();
-    let jobs: Vec<Result<(Plan, Vec<Vec<f64>>)>> = plans
+    plans
         .into_iter()
         .map(|r| {
-            r.map(|plan| {
-                let runs = rest.by_ref().take(plan.n_runs).collect();
-                (plan, runs)
+            r.and_then(|plan| {
+                let runs: Vec<Vec<f64>> = rest.by_ref().take(plan.n_runs).collect();
+                from_trajectories(plan, &runs)
             })
         })
-        .collect();
-    jobs.into_par_iter().map(|r| r.and_then(|(plan, runs)| from_trajectories(plan, &runs))).collect()
+        .collect()
 }
 
 /// The outputs of `run` at `t = 0, 1, …, steps` (`(steps + 1) × p`, time-major): what the
@@ -867,13 +887,24 @@ mod tests {
         )
     }
 
-    /// The split sweep (one task per run, trajectories stored), the lockstep sweep and
-    /// `empirical_gramian` one by one give the same bits, on 1 and 3 threads, with an error
-    /// kept in its place, for both centrings and a one-sided parameter (`μ = 0`).
+    /// The split sweep (tasks of whole systems, runs in lane groups, trajectories stored),
+    /// the lockstep sweep and `empirical_gramian` one by one give the same bits, on 1 and 3
+    /// threads, with an error kept in its place, for both centrings and a one-sided
+    /// parameter (`μ = 0`); nine systems make several tasks and groups across systems.
     #[test]
     fn split_sweep_is_bit_identical_to_lockstep_on_any_thread_count() {
         let omegas = [[30.0, 0.7, 0.6], [30.0, 0.7, 0.0]];
-        let items: Vec<(f64, usize)> = vec![(0.0, 0), (25.0, 0), (-1.0, 0), (45.0, 1), (60.0, 0)];
+        let items: Vec<(f64, usize)> = vec![
+            (0.0, 0),
+            (25.0, 0),
+            (-1.0, 0),
+            (45.0, 1),
+            (60.0, 0),
+            (10.0, 1),
+            (35.0, 0),
+            (50.0, 1),
+            (15.0, 0),
+        ];
         let build = |&(rho, o): &(f64, usize)| {
             if rho < 0.0 { Err(Error::config("rho", rho, "[0, +inf)")) } else { circle(rho, &omegas[o]) }
         };
@@ -898,7 +929,7 @@ mod tests {
                     assert_eq!(got, want, "{centring:?}, {threads} threads, cap {cap}");
                 }
             }
-            assert!(want[2].is_none() && want.iter().filter(|w| w.is_some()).count() == 4);
+            assert!(want[2].is_none() && want.iter().filter(|w| w.is_some()).count() == 8);
         }
     }
 }
