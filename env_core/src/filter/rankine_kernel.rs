@@ -337,6 +337,10 @@ mod tests {
         let (factored, worst) = kernel_vs_profile(&r_max, &GridAxis::new(0.0, 1.5, 50), &positions, &meas);
         assert!(factored);
         assert!(worst < 1e-13, "factored kernel off by {worst}");
+        // A μ axis longer than MAX_ANCHORS anchors (one anchor at a time).
+        let (factored, worst) = kernel_vs_profile(&r_max, &GridAxis::new(0.0, 1.5, 300), &positions, &meas);
+        assert!(factored);
+        assert!(worst < 1e-13, "factored kernel (long μ axis) off by {worst}");
         let (factored, worst) = kernel_vs_profile(&r_max, &GridAxis::new(0.1, 0.9, 5), &positions, &meas);
         assert!(factored);
         assert!(worst < 1e-13, "factored kernel (short μ axis) off by {worst}");
