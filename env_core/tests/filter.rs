@@ -652,8 +652,93 @@ fn log_marginal_2d_is_the_log_of_the_pairwise_marginal_mass() {
     }
 }
 
+/// A flow linear in one of four parameters, the amplitude `Ω[amp]`, with the other three
+/// `(p₀, p₁, p₂)` (in order) shaping it: `f = Ω[amp] (cos p₀ + 0.02 p₁ x, sin p₀ + 0.02 p₂ y)`.
+/// Puts the amplitude axis first, inside or last of a 4-axis grid (the amplitude path's
+/// outer and inner spans then cover several axes).
+#[derive(Debug, Clone, Copy)]
+struct Linear4 {
+    /// Index of the amplitude parameter.
+    amp: usize,
+}
+
+const LINEAR4_SPECS: [ParamSpec; 4] = [
+    ParamSpec {
+        name: "p0",
+        unit: "-",
+        description: "first",
+        min: -1.0,
+        max: 1.0,
+        min_open: false,
+        max_open: false,
+    },
+    ParamSpec {
+        name: "p1",
+        unit: "-",
+        description: "second",
+        min: -1.0,
+        max: 1.0,
+        min_open: false,
+        max_open: false,
+    },
+    ParamSpec {
+        name: "p2",
+        unit: "-",
+        description: "third",
+        min: -1.0,
+        max: 1.0,
+        min_open: false,
+        max_open: false,
+    },
+    ParamSpec {
+        name: "p3",
+        unit: "-",
+        description: "fourth",
+        min: -1.0,
+        max: 1.0,
+        min_open: false,
+        max_open: false,
+    },
+];
+
+impl Linear4 {
+    fn shape(&self, omega: &[f64], r: Vec2) -> Vec2 {
+        let mut p = [0.0; 3];
+        let mut k = 0;
+        for (i, &w) in omega.iter().enumerate() {
+            if i != self.amp {
+                p[k] = w;
+                k += 1;
+            }
+        }
+        Vec2::new(p[0].cos() + 0.02 * p[1] * r.x, p[0].sin() + 0.02 * p[2] * r.y)
+    }
+}
+
+impl FlowModel for Linear4 {
+    fn name(&self) -> &'static str {
+        "linear4"
+    }
+    fn params(&self) -> &'static [ParamSpec] {
+        &LINEAR4_SPECS
+    }
+    fn velocity(&self, omega: &[f64], r: Vec2) -> Vec2 {
+        omega[self.amp] * self.shape(omega, r)
+    }
+    fn sample(&self, omega: &[f64], r: Vec2) -> FlowSample {
+        FlowSample { velocity: self.velocity(omega, r), jacobian: Mat2::zeros() }
+    }
+    fn max_speed(&self, omega: &[f64]) -> f64 {
+        omega[self.amp].abs() * 3.0
+    }
+    fn amplitude_index(&self) -> Option<usize> {
+        Some(self.amp)
+    }
+}
+
 /// The summary by the definition: one scalar pass over the materialised log posterior in
-/// flat order with libm's `exp`, `(entropy, marginals)`.
+/// flat order with libm's `exp` (mass below `e^−708` of the MAP's taken as 0, as the
+/// summary defines it), `(entropy, marginals)`.
 fn reference_summary(filter: &GridFilter) -> (f64, Vec<Vec<f64>>) {
     let mut mass = vec![0.0; filter.len()];
     filter.raw_log_posterior_into(&mut mass);
@@ -661,7 +746,7 @@ fn reference_summary(filter: &GridFilter) -> (f64, Vec<Vec<f64>>) {
     let (mut sum, mut weighted) = (0.0, 0.0);
     for l in mass.iter_mut() {
         let d = *l - max;
-        let e = if d < -746.0 { 0.0 } else { d.exp() };
+        let e = if d < -708.0 { 0.0 } else { d.exp() };
         sum += e;
         weighted += e * d;
         *l = e;
@@ -683,10 +768,26 @@ fn reference_summary(filter: &GridFilter) -> (f64, Vec<Vec<f64>>) {
     (entropy.max(0.0), marginals)
 }
 
+/// `filter.summary()` against [`reference_summary`]: the entropy to 1e-12, every marginal
+/// bin to 1e-11 relative (tail bins included).
+fn assert_summary_matches_reference(filter: &GridFilter, what: &str) {
+    let (entropy, marginals) = reference_summary(filter);
+    let s = filter.summary();
+    let tol = 1e-12 * (1.0 + entropy.abs());
+    assert!((s.entropy - entropy).abs() < tol, "{what}: entropy {} vs {entropy}", s.entropy);
+    for (d, (got, want)) in s.marginals.iter().zip(&marginals).enumerate() {
+        assert_eq!(got.len(), want.len());
+        for (k, (g, w)) in got.iter().zip(want).enumerate() {
+            assert!((g - w).abs() <= 1e-11 * w + 1e-300, "{what}: marginal {d}[{k}]: {g} vs {w}");
+        }
+    }
+}
+
 /// The amplitude path's summary (one lane pass over the accumulators, rows and lanes of
-/// zero mass skipped, `e = 0` below `e⁻⁷⁰⁸`) equals the definition to rounding, from the
-/// flat prior to a sharp posterior, on the paper's grid and on one whose inner axis is not
-/// a multiple of the lane count.
+/// zero mass skipped) equals the definition to rounding, from the flat prior to a sharp
+/// posterior: on the paper's grid and on one whose inner axis is not a multiple of the lane
+/// count (the amplitude axis in the middle), and on 4-axis grids with the amplitude axis
+/// first, second or last (outer and inner spans over several axes).
 #[test]
 fn summary_mass_pass_matches_the_full_pass() {
     let truth = [30.0, 0.5, 0.8];
@@ -697,26 +798,35 @@ fn summary_mass_pass_matches_the_full_pass() {
         let mut circles = Circles::new();
         for step in 0..600 {
             if step % 50 == 0 || step < 5 {
-                let (entropy, marginals) = reference_summary(&filter);
-                let s = filter.summary();
-                let tol = 1e-12 * (1.0 + entropy.abs());
-                assert!(
-                    (s.entropy - entropy).abs() < tol,
-                    "entropy at step {step}: {} vs {entropy}",
-                    s.entropy
-                );
-                for (d, (got, want)) in s.marginals.iter().zip(&marginals).enumerate() {
-                    assert_eq!(got.len(), want.len());
-                    for (k, (g, w)) in got.iter().zip(want).enumerate() {
-                        assert!(
-                            (g - w).abs() <= 1e-13 + 1e-12 * w,
-                            "marginal {d}[{k}] at step {step}: {g} vs {w}"
-                        );
-                    }
-                }
+                assert_summary_matches_reference(&filter, &format!("Rankine, step {step}"));
             }
             circles.step(&truth, 0.1, &mut rng);
             filter.update(&circles.positions, &circles.measurements).unwrap();
+        }
+    }
+    let sizes = [5, 6, 7, 3];
+    for amp in [0, 1, 3] {
+        let model = Linear4 { amp };
+        let axes: Vec<GridAxis> = sizes.iter().map(|&n| GridAxis::new(-1.0, 1.0, n)).collect();
+        let mut filter = GridFilter::new(model, &config(axes, 0.2, FilterPath::Amplitude)).unwrap();
+        assert_eq!(filter.path(), FilterPath::Amplitude);
+        let truth = [0.3, -0.4, 0.5, 0.6];
+        let mut rng = Rng::seed_from_u64(amp as u64);
+        for step in 0..200 {
+            if step % 40 == 0 || step < 3 {
+                assert_summary_matches_reference(&filter, &format!("Linear4 amp {amp}, step {step}"));
+            }
+            let positions: Vec<Vec2> = (0..3)
+                .map(|k| Vec2::new(10.0 * (0.1 * step as f64 + k as f64).cos(), 5.0 * k as f64))
+                .collect();
+            let measurements: Vec<f64> = positions
+                .iter()
+                .flat_map(|&p| {
+                    let f = model.velocity(&truth, p);
+                    [f.x + 0.2 * normal(&mut rng), f.y + 0.2 * normal(&mut rng)]
+                })
+                .collect();
+            filter.update(&positions, &measurements).unwrap();
         }
     }
 }

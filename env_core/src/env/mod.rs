@@ -144,7 +144,8 @@ pub struct Env {
     /// A segment failed part-way (Error::Numerical with needs_reset): reset to go on.
     failed: bool,
     /// Posterior summary of the last reset or step (computed once per step, reused by the
-    /// observation, `summary()` and the bindings) and its grid-sized working buffer.
+    /// observation, `summary()` and the bindings) and the grid-sized working buffer the
+    /// generic filter path needs for it (empty on the amplitude path).
     summary: PosteriorSummary,
     summary_scratch: Vec<f64>,
     info: StepInfo,

@@ -155,7 +155,7 @@ impl AmpCore {
         self.c[1] += measurements.chunks_exact(2).map(|m| m[0] * m[0] * ivx + m[1] * m[1] * ivy).sum::<f64>();
         match &mut self.kernel {
             Kernel::Rankine(k) => {
-                k.update(&mut self.a.block, &mut self.b.block, ivx, ivy, positions, measurements)
+                k.update(&mut self.a.block, &mut self.b.block, ivx, ivy, positions, measurements);
             }
             Kernel::Shape => shape_update(
                 model,
@@ -258,10 +258,11 @@ impl AmpCore {
     /// node's). Evaluated [`MASS_LANES`] nodes of the inner axes at a time, compiled for
     /// AVX2 where available (the same bits: [`with_simd`]); each sum is accumulated in a
     /// fixed order (lanes, then lanes in order), so the result does not depend on the
-    /// instruction set. Nodes of zero mass are not evaluated (adding their exact zeros
-    /// would leave every sum unchanged): a row of `Ω'` whose every computed value lies
-    /// below `max − 1000` (the MAP search's [`SkipTest`]), a whole span of such rows, and
-    /// a group of lanes all below `−708`.
+    /// instruction set. Nodes of zero mass add exact zeros, which leave every sum
+    /// unchanged, so their work is skipped: a row of `Ω'` whose every computed value lies
+    /// below `max − 1000` (the MAP search's [`SkipTest`]) is not evaluated, nor a whole
+    /// span of such rows; for a group of lanes all below `−708` only `L` is evaluated (no
+    /// `exp`, no sums).
     pub(super) fn mass_sums(&self, v: &[f64], max: f64) -> MassSums {
         with_simd(MassPass { core: self, v, max })
     }

@@ -15,7 +15,8 @@ const FACTOR_RANGE: std::ops::RangeInclusive<f64> = 1e-100..=1e100;
 /// Spacing of the exactly computed anchors of `‖r‖^(−μ_l)` along a long `μ` axis.
 const POW_ANCHOR: usize = 8;
 
-/// Anchors computed in one batch of lanes (a `μ` axis of up to 256 nodes).
+/// Anchors computed in one call of [`exp_lanes_into`] (a `μ` axis of up to 256 nodes;
+/// longer axes take one anchor at a time).
 const MAX_ANCHORS: usize = 32;
 
 /// `dst[i] = exp(arg(i))` by [`exp`] eight lanes at a time.
@@ -39,10 +40,10 @@ struct KernelUpdate<'a> {
 }
 
 impl SimdKernel for KernelUpdate<'_> {
-    type Output = ();
+    type Output = bool;
     #[inline(always)]
-    fn run(self) {
-        self.kernel.update_here(self.a, self.b, self.ivx, self.ivy, self.positions, self.measurements);
+    fn run(self) -> bool {
+        self.kernel.update_here(self.a, self.b, self.ivx, self.ivy, self.positions, self.measurements)
     }
 }
 
@@ -158,7 +159,8 @@ impl RankineKernel {
     }
 
     /// One update of `(A, B)` by the measurements (struct docs), compiled for AVX2 where
-    /// available ([`with_simd`]; the same bits).
+    /// available ([`with_simd`]; the same bits). Returns whether the factored form was used
+    /// (`false`: the direct form, some factor outside [`FACTOR_RANGE`]).
     pub(super) fn update(
         &mut self,
         a: &mut [f64],
@@ -167,8 +169,8 @@ impl RankineKernel {
         ivy: f64,
         positions: &[Vec2],
         measurements: &[f64],
-    ) {
-        with_simd(KernelUpdate { kernel: self, a, b, ivx, ivy, positions, measurements });
+    ) -> bool {
+        with_simd(KernelUpdate { kernel: self, a, b, ivx, ivy, positions, measurements })
     }
 
     #[inline(always)]
@@ -180,7 +182,7 @@ impl RankineKernel {
         ivy: f64,
         positions: &[Vec2],
         measurements: &[f64],
-    ) {
+    ) -> bool {
         let (n, n_mu) = (positions.len(), self.mu.len());
         if self.prepared.len() < n {
             self.prepared.resize(n, Prepared::default());
@@ -232,7 +234,8 @@ impl RankineKernel {
             }
         }
         if !ok {
-            return self.update_direct(a, b, n);
+            self.update_direct(a, b, n);
+            return false;
         }
         // Suffix sums of the core terms.
         self.in_w[n] = 0.0;
@@ -267,6 +270,7 @@ impl RankineKernel {
                 *b += q * sc + ib;
             }
         }
+        true
     }
 
     /// The direct form, for factors outside [`FACTOR_RANGE`]: `h = (‖r‖/r_j)^(−μ_l)` by
@@ -297,7 +301,7 @@ mod tests {
         let mut k = RankineKernel::new(r_max, mu);
         let n = r_max.len() * mu.n;
         let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
-        k.update(&mut a, &mut b, ivx, ivy, positions, meas);
+        let factored = k.update(&mut a, &mut b, ivx, ivy, positions, meas);
         let mut worst: f64 = 0.0;
         for (j, &r) in r_max.iter().enumerate() {
             for (l, mu_l) in mu.nodes().into_iter().enumerate() {
@@ -317,7 +321,7 @@ mod tests {
                 worst = worst.max((gb - wb).abs() / (wb.abs() + 1e-12 * wa.abs()).max(1e-300));
             }
         }
-        (k.factored, worst)
+        (factored, worst)
     }
 
     #[test]
@@ -337,10 +341,14 @@ mod tests {
         let (factored, worst) = kernel_vs_profile(&r_max, &GridAxis::new(0.0, 1.5, 50), &positions, &meas);
         assert!(factored);
         assert!(worst < 1e-13, "factored kernel off by {worst}");
-        // A μ axis longer than MAX_ANCHORS anchors (one anchor at a time).
-        let (factored, worst) = kernel_vs_profile(&r_max, &GridAxis::new(0.0, 1.5, 300), &positions, &meas);
-        assert!(factored);
-        assert!(worst < 1e-13, "factored kernel (long μ axis) off by {worst}");
+        // μ axes at and past MAX_ANCHORS anchors (256 nodes: one batch; 257 and 300: one
+        // anchor at a time).
+        for n_mu in [256, 257, 300] {
+            let (factored, worst) =
+                kernel_vs_profile(&r_max, &GridAxis::new(0.0, 1.5, n_mu), &positions, &meas);
+            assert!(factored, "{n_mu} μ nodes: the factored form must be used");
+            assert!(worst < 1e-13, "factored kernel ({n_mu} μ nodes) off by {worst}");
+        }
         let (factored, worst) = kernel_vs_profile(&r_max, &GridAxis::new(0.1, 0.9, 5), &positions, &meas);
         assert!(factored);
         assert!(worst < 1e-13, "factored kernel (short μ axis) off by {worst}");

@@ -48,9 +48,11 @@ impl GridFilter {
 
     /// [`GridFilter::summary`] into `out`, with `scratch` as the grid-sized working buffer
     /// of the generic path (once sized by a first call, not allocated again). The
-    /// amplitude path needs no grid buffer: one pass over its accumulators
-    /// (`AmpCore::mass_sums`, a few vectors of the axes' lengths). The env calls this once
-    /// per decision and at reset.
+    /// amplitude path needs no grid buffer (`scratch` stays untouched): one pass over its
+    /// accumulators (`AmpCore::mass_sums`), which allocates a few small vectors per call
+    /// (of the amplitude axis's length and of the products of the axes before and after
+    /// it: 50 entries each on the paper's grid). The env calls this once per decision and
+    /// at reset.
     pub fn summary_into(&self, scratch: &mut Vec<f64>, out: &mut PosteriorSummary) {
         let map_index = self.map_index();
         let m = self.shape.len();
