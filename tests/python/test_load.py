@@ -6,7 +6,7 @@ server's memory (RSS, from /proc via psutil) returns to within TOLERANCE_MB of i
 The baseline is taken after one warm-up round of the same load (thread pools, Zenoh's
 buffers, the allocator's arenas grow once). The servers run with glibc's
 ``MALLOC_MMAP_THRESHOLD_=131072``: by default glibc raises its mmap threshold after the first
-large block is freed and from then on keeps freed env buffers (~1 MB each) in its heap, so
+large block is freed and from then on keeps freed env buffers (~200 KB each) in its heap, so
 RSS after close plateaus instead of falling (measured: 18 MB after one round, 35-50 MB after
 2-4 rounds, not growing further); with a fixed threshold the buffers go back to the kernel
 on close and any leak would show. The README recommends the same setting for long-running
@@ -27,9 +27,15 @@ import vortex_gym
 from vortex_gym.remote import RemoteVectorEnv
 
 CLIENTS, ENVS, STEPS = 4, 16, 12
-# The paper's 50x50x50 grid (125k cells, ~1 MB per posterior-sized array per env), so that the
-# 32 envs per server are plainly visible in its RSS.
-CONFIG = cheap(10.0, 60.0, n=50)
+# A grid of 160 r_max x 8 v_max x 160 mu nodes: the amplitude path's accumulators hold 25,600
+# values (200 KB) each, above glibc's mmap threshold (128 KB, fixed below), so the 32 envs per
+# server are plainly visible in its RSS and go back to the kernel on close. (On the paper's
+# 50^3 grid no per-env array is that large since the posterior summary stopped materialising
+# the grid: 32 envs then grew RSS by ~1 MB, from reused heap.)
+CONFIG = cheap(10.0, 60.0)
+CONFIG["filter"]["grid"]["axes"][0]["n"] = 160
+CONFIG["filter"]["grid"]["axes"][1]["n"] = 8
+CONFIG["filter"]["grid"]["axes"][2]["n"] = 160
 #: After close, RSS may exceed its baseline by at most this (allocator slack, Zenoh caches;
 #: measured growth over 3 more rounds: 0.3-1.8 MB).
 TOLERANCE_MB = 8.0
