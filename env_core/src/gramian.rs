@@ -178,8 +178,8 @@ pub trait SystemRun {
     /// The outputs of every run of `runs` at `t = 0, 1, …, steps` (`(steps + 1) × p`,
     /// time-major, one vector per run, in order): by default each run on its own,
     /// `output_into` then `step` as [`empirical_gramian`]'s lockstep pass calls them. An
-    /// implementation may simulate several runs together (the closed loop steps four in SIMD
-    /// lanes) when the bits are those of the default.
+    /// implementation may simulate several runs together (the closed loop steps up to eight
+    /// in SIMD lanes) when the bits are those of the default.
     fn trajectories(runs: Vec<Self>, steps: usize, p: usize) -> Vec<Vec<f64>>
     where
         Self: Sized,
@@ -734,22 +734,18 @@ const SPLIT_MAX_VALUES: usize = 1 << 22;
 /// A system's plan and runs, or why it has none.
 type Prepared<R> = Result<(Plan, Vec<R>)>;
 
-/// Runs per lane group of a split sweep: the closed loop's SIMD lane count, so that a
-/// group's runs step together ([`SystemRun::trajectories`]).
-const RUN_GROUP: usize = crate::closed_loop::lanes::LANES;
-
 /// Runs per task of a split sweep (whole systems; a larger system is a task of its own):
-/// three lane groups, e.g. four systems of six runs. A task's trajectories (about 1 MB for
+/// three groups of the closed loop's SIMD lanes, e.g. four systems of six runs. A task's trajectories (about 1 MB for
 /// Table 1's) are freed when its gramians are done, so the sweep never holds all of them:
 /// allocating and first touching ~10 MB per sweep cost ~10 % of it in page faults.
-const TASK_RUNS: usize = 3 * RUN_GROUP;
+const TASK_RUNS: usize = 3 * crate::closed_loop::lanes::LANES;
 
 /// [`empirical_gramian`] of every system, in parallel over tasks of consecutive systems of
 /// at most [`TASK_RUNS`] runs in all (at most `max_values` stored outputs in all; else one
 /// lockstep task per system).
 ///
-/// In a task, runs are simulated in groups of up to [`RUN_GROUP`] consecutive runs of the
-/// same length (SIMD lanes, [`SystemRun::trajectories`]) into their output trajectories;
+/// In a task, consecutive runs of the same length are simulated together (SIMD lanes,
+/// [`SystemRun::trajectories`]) into their output trajectories;
 /// then each system's products are accumulated from the trajectories, grid point by grid
 /// point, by the same [`Accumulator`] as the lockstep pass: the same floating-point
 /// operations in the same order, so each result is bit-identical to [`empirical_gramian`]
@@ -785,35 +781,21 @@ where
 /// One task of [`sweep_systems`]: the gramians of consecutive systems (their runs
 /// prepared), in order.
 fn sweep_task<R: SystemRun>(systems: Vec<Prepared<R>>) -> Vec<Result<Gramian>> {
-    // Lane groups of up to `RUN_GROUP` consecutive runs of the same length, in system
-    // order then run order. A group of 5-7 runs costs a whole group of eight lanes: split
-    // into four lanes and the rest.
+    // Consecutive runs of the same length in one call, in system order then run order
+    // (the closed loop steps them eight at a time in SIMD lanes).
     let mut plans = Vec::with_capacity(systems.len());
     let mut groups: Vec<(Vec<R>, usize, usize)> = Vec::new();
     for r in systems {
         plans.push(r.map(|(plan, runs)| {
-            for run in runs {
-                match groups.last_mut() {
-                    Some((group, steps, p))
-                        if group.len() < RUN_GROUP && (*steps, *p) == (plan.steps, plan.p) =>
-                    {
-                        group.push(run)
-                    }
-                    _ => groups.push((vec![run], plan.steps, plan.p)),
-                }
+            match groups.last_mut() {
+                Some((group, steps, p)) if (*steps, *p) == (plan.steps, plan.p) => group.extend(runs),
+                _ => groups.push((runs, plan.steps, plan.p)),
             }
             plan
         }));
     }
-    let half = RUN_GROUP / 2;
-    let mut trajectories = Vec::new();
-    for (mut group, steps, p) in groups {
-        let rest = (group.len() > half && group.len() < RUN_GROUP).then(|| group.split_off(half));
-        trajectories.extend(SystemRun::trajectories(group, steps, p));
-        if let Some(rest) = rest {
-            trajectories.extend(SystemRun::trajectories(rest, steps, p));
-        }
-    }
+    let trajectories: Vec<Vec<f64>> =
+        groups.into_iter().flat_map(|(runs, steps, p)| SystemRun::trajectories(runs, steps, p)).collect();
     // Each system's trajectories, in order.
     let mut rest = trajectories.into_iter();
     plans

@@ -15,10 +15,6 @@ const FACTOR_RANGE: std::ops::RangeInclusive<f64> = 1e-100..=1e100;
 /// Spacing of the exactly computed anchors of `‖r‖^(−μ_l)` along a long `μ` axis.
 const POW_ANCHOR: usize = 8;
 
-/// Anchors computed in one call of [`exp_lanes_into`] (a `μ` axis of up to 256 nodes;
-/// longer axes take one anchor at a time).
-const MAX_ANCHORS: usize = 32;
-
 /// `dst[i] = exp(arg(i))` by [`exp`] eight lanes at a time.
 #[inline(always)]
 fn exp_lanes_into(dst: &mut [f64], arg: impl Fn(usize) -> f64) {
@@ -134,26 +130,16 @@ impl RankineKernel {
         }
         let mut small = [0.0; POW_ANCHOR];
         exp_lanes_into(&mut small, |i| -(i as f64) * self.dmu * ln_rad);
-        let mut anchors = [0.0; MAX_ANCHORS];
-        let n_anchors = n.div_ceil(POW_ANCHOR);
-        if n_anchors > MAX_ANCHORS {
-            // A μ axis of more than MAX_ANCHORS · POW_ANCHOR nodes: one anchor at a time.
-            for (chunk, anchor_mu) in
-                self.pow_rad.chunks_mut(POW_ANCHOR).zip(self.mu.iter().step_by(POW_ANCHOR))
-            {
-                let mut anchor = [0.0];
-                exp_lanes_into(&mut anchor, |_| -anchor_mu * ln_rad);
+        // Eight anchors (one batch of lanes) per block of 8 · POW_ANCHOR nodes.
+        const BLOCK: usize = 8 * POW_ANCHOR;
+        for (block, mu) in self.pow_rad.chunks_mut(BLOCK).zip(self.mu.chunks(BLOCK)) {
+            let mut anchors = [0.0; 8];
+            let n_anchors = block.len().div_ceil(POW_ANCHOR);
+            exp_lanes_into(&mut anchors[..n_anchors], |c| -mu[c * POW_ANCHOR] * ln_rad);
+            for (chunk, anchor) in block.chunks_mut(POW_ANCHOR).zip(anchors) {
                 for (pr, s) in chunk.iter_mut().zip(small) {
-                    *pr = anchor[0] * s;
+                    *pr = anchor * s;
                 }
-            }
-            return;
-        }
-        let mu = &self.mu;
-        exp_lanes_into(&mut anchors[..n_anchors], |c| -mu[c * POW_ANCHOR] * ln_rad);
-        for (chunk, anchor) in self.pow_rad.chunks_mut(POW_ANCHOR).zip(anchors) {
-            for (pr, s) in chunk.iter_mut().zip(small) {
-                *pr = anchor * s;
             }
         }
     }
@@ -341,9 +327,8 @@ mod tests {
         let (factored, worst) = kernel_vs_profile(&r_max, &GridAxis::new(0.0, 1.5, 50), &positions, &meas);
         assert!(factored);
         assert!(worst < 1e-13, "factored kernel off by {worst}");
-        // μ axes at and past MAX_ANCHORS anchors (256 nodes: one batch; 257 and 300: one
-        // anchor at a time).
-        for n_mu in [256, 257, 300] {
+        // Long μ axes: several blocks of eight anchors, the last one partial.
+        for n_mu in [64, 65, 300] {
             let (factored, worst) =
                 kernel_vs_profile(&r_max, &GridAxis::new(0.0, 1.5, n_mu), &positions, &meas);
             assert!(factored, "{n_mu} μ nodes: the factored form must be used");
