@@ -692,7 +692,7 @@ impl<F: FlowModel + Clone> PerturbedSystem for ClosedLoopSystem<F> {
 
 /// The gramian of every candidate formation `(ρ, R)` (length) for the closed loop `system`
 /// from its current states: Table 1's sweep, in tasks of a few whole candidates on rayon's
-/// pool, their runs stepped in SIMD lane groups ([`sweep_systems`]); the result `k` belongs to `candidates[k]`,
+/// pool, their runs stepped in SIMD lane groups (`sweep_systems`); the result `k` belongs to `candidates[k]`,
 /// bit-identical to [`empirical_gramian`] of that candidate whatever the number of threads.
 /// A bad candidate gives an error naming it.
 pub fn sweep_formations<F: FlowModel + Clone + Send + Sync>(

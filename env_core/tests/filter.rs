@@ -830,3 +830,44 @@ fn summary_mass_pass_matches_the_full_pass() {
         }
     }
 }
+
+#[test]
+fn reading_the_posterior_never_changes_its_bits() {
+    // The Rankine kernel defers updates of rows far from the best value and adds them at
+    // band changes and folds: what is read (MAP searches, summaries, the posterior) must
+    // never change the accumulators. Two filters get the same 400 updates of 1 to 6
+    // vehicles crossing r_max nodes; one is read after every update, the other only at
+    // the checks; both must agree bit for bit there.
+    let truth = [30.0, 0.5, 0.8];
+    let mut rng = Rng::seed_from_u64(77);
+    let mut read = GridFilter::new(RankineVortex, &FilterConfig::default()).unwrap();
+    let mut quiet = read.clone();
+    let (mut a, mut b) = (vec![0.0; read.len()], vec![0.0; read.len()]);
+    for step in 0..400 {
+        let n = [5, 5, 2, 6, 1, 5, 3, 5][step / 50];
+        let t = 0.1 * step as f64;
+        let (mut positions, mut measurements) = (Vec::new(), Vec::new());
+        for k in 0..n {
+            let phase = 2.0 * PI * k as f64 / n as f64 + t / 9.0;
+            let p =
+                Vec2::new(8.0, 30.0) + (12.0 + 3.0 * (t / 7.0).sin()) * Vec2::new(phase.cos(), phase.sin());
+            let f = RankineVortex.velocity(&truth, p);
+            positions.push(p);
+            measurements.extend([f.x + 0.1 * normal(&mut rng), f.y + 0.1 * normal(&mut rng)]);
+        }
+        read.update(&positions, &measurements).unwrap();
+        quiet.update(&positions, &measurements).unwrap();
+        let map = read.map_index();
+        let _ = read.summary();
+        if step % 7 == 0 {
+            read.raw_log_posterior_into(&mut a);
+        }
+        if step % 100 == 99 {
+            read.raw_log_posterior_into(&mut a);
+            quiet.raw_log_posterior_into(&mut b);
+            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "update {step}");
+            assert_eq!(quiet.map_index(), map, "update {step}");
+            assert_eq!(quiet.summary(), read.summary(), "update {step}");
+        }
+    }
+}

@@ -349,7 +349,7 @@ impl<F: FlowModel> ClosedLoop<F> {
 
     /// Advances the closed loop by one step `dt`.
     ///
-    /// A lane flow's loop of at most [`lanes::VEHICLE_LANES`] vehicles steps them in SIMD
+    /// A lane flow's loop of at most `VEHICLE_LANES` (8) vehicles steps them in SIMD
     /// lanes, bit for bit the vehicle-by-vehicle step (tests).
     pub fn step(&mut self) {
         if self.prepared.is_some() && self.states.len() <= lanes::VEHICLE_LANES {

@@ -17,7 +17,7 @@
 //! [`FlowModel::velocity`] ([`shape_update`]).
 
 use super::grid::{GridAxis, stride, unravel_iter};
-use super::map_search::{Dormancy, RowHint, SkipTest};
+use super::map_search::{Dormancy, RowHint, SkipTest, row_bound};
 use super::rankine_kernel::RankineKernel;
 use super::{FilterConfig, LOG_CEIL, LOG_FLOOR, TwoLevel, clamp_log};
 use crate::flow::{AmplitudeKernel, FlowModel, RankineVortex, Vec2};
@@ -85,6 +85,9 @@ pub(super) struct AmpCore {
     pub(super) dormancy: Dormancy,
     /// How `g` is computed.
     pub(super) kernel: Kernel,
+    /// The largest peak `B²/2A − ½C` at the last fold (NaN before the first): how fast the
+    /// best value falls ([`AmpCore::choose_frozen`]).
+    fold_top: f64,
 }
 
 impl AmpCore {
@@ -128,6 +131,7 @@ impl AmpCore {
             map_row: RowHint::default(),
             dormancy,
             kernel,
+            fold_top: f64::NAN,
         }
     }
 
@@ -137,6 +141,10 @@ impl AmpCore {
         self.b.clear();
         self.c = [0.0; 2];
         self.dormancy.clear();
+        self.fold_top = f64::NAN;
+        if let Kernel::Rankine(k) = &mut self.kernel {
+            k.clear();
+        }
     }
 
     /// Eq. (25) on the accumulators: `C += Σ α̃ᵀ Σ⁻¹ α̃`, and `A`, `B` by the kernel, for
@@ -175,11 +183,87 @@ impl AmpCore {
         self.dormancy.record(measurements, ivx, ivy, half_c);
     }
 
-    /// Folds the block sums of `A`, `B`, `C` into their totals ([`TwoLevel::fold`]).
+    /// Folds the block sums of `A`, `B`, `C` into their totals ([`TwoLevel::fold`]), the
+    /// kernel's deferred sums first added to the blocks.
     pub(super) fn fold(&mut self) {
+        if let Kernel::Rankine(k) = &mut self.kernel {
+            k.flush(&mut self.a.block, &mut self.b.block);
+        }
         self.a.fold(|x| x);
         self.b.fold(|x| x);
         self.c = [self.c[0] + self.c[1], 0.0];
+        self.choose_frozen();
+    }
+
+    /// The rows of `r_max` whose updates the Rankine kernel defers until the next fold
+    /// ([`RankineKernel::freeze`]): those whose every node's peak `B²/2A − ½C` lies below
+    /// the largest by more than twice what the largest fell over the last block, plus 1 —
+    /// rows the MAP search will not need to read before the next fold. A function of the
+    /// accumulators alone (never of what was read), so the accumulators' bits stay a
+    /// function of the update sequence. Only a choice of work: any choice gives a correct
+    /// filter.
+    fn choose_frozen(&mut self) {
+        let half_c = self.half_c();
+        let Kernel::Rankine(k) = &mut self.kernel else { return };
+        let (vm, inner) = (self.v_abs_max, self.inner);
+        let (at, bt) = (&self.a.total, &self.b.total);
+        let peaks: Vec<f64> = (0..self.outer)
+            .map(|o| {
+                let j = o * inner..(o + 1) * inner;
+                j.fold(f64::NEG_INFINITY, |m, j| m.max(row_bound(at[j], bt[j], vm)))
+            })
+            .collect();
+        let top_p = peaks.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let top = top_p - half_c;
+        let margin = 2.0 * (self.fold_top - top) + 1.0;
+        self.fold_top = top;
+        if top.is_finite() && margin.is_finite() && margin >= 0.0 {
+            k.freeze(|o| peaks[o] < top_p - margin);
+        } else {
+            k.freeze(|_| false);
+        }
+    }
+
+    /// The accumulators `(A, B)` of node `j` of the grid of `Ω'`: `total + block`, plus what
+    /// the kernel holds deferred for the node ([`RankineKernel::pending`]) — the value every
+    /// reader uses.
+    #[inline(always)]
+    pub(super) fn sums(&self, j: usize) -> (f64, f64) {
+        let (at, ab, bt, bb) = (self.a.total[j], self.a.block[j], self.b.total[j], self.b.block[j]);
+        match &self.kernel {
+            Kernel::Rankine(k) => match k.pending(j) {
+                Some((pa, pb)) => (at + (ab + pa), bt + (bb + pb)),
+                None => (at + ab, bt + bb),
+            },
+            Kernel::Shape => (at + ab, bt + bb),
+        }
+    }
+
+    /// Whether the kernel holds deferred sums for some row of chunk `chunk` of the MAP
+    /// search ([`SKIP_CHUNK`](super::map_search::SKIP_CHUNK) rows of `Ω'`).
+    #[inline(always)]
+    pub(super) fn chunk_deferred(&self, chunk: usize) -> bool {
+        match &self.kernel {
+            Kernel::Rankine(k) => k.chunk_pending(chunk),
+            Kernel::Shape => false,
+        }
+    }
+
+    /// [`AmpCore::sums`] of the nodes `lo..lo + out_a.len()` into `out_a`, `out_b`.
+    #[inline(always)]
+    pub(super) fn fill_sums(&self, lo: usize, out_a: &mut [f64], out_b: &mut [f64]) {
+        match &self.kernel {
+            Kernel::Rankine(k) => k.fill_sums(&self.a, &self.b, lo, out_a, out_b),
+            Kernel::Shape => {
+                let hi = lo + out_a.len();
+                let (at, ab) = (&self.a.total[lo..hi], &self.a.block[lo..hi]);
+                let (bt, bb) = (&self.b.total[lo..hi], &self.b.block[lo..hi]);
+                for i in 0..out_a.len() {
+                    out_a[i] = at[i] + ab[i];
+                    out_b[i] = bt[i] + bb[i];
+                }
+            }
+        }
     }
 
     /// `½ C`, the measurement-only term of eq. (25) in this path.
@@ -193,12 +277,13 @@ impl AmpCore {
     pub(super) fn raw_log_posterior_into(&self, v: &[f64], out: &mut [f64]) {
         let nv = v.len();
         let half_c = self.half_c();
+        let (mut a, mut b) = (vec![0.0; self.inner], vec![0.0; self.inner]);
         for o in 0..self.outer {
+            self.fill_sums(o * self.inner, &mut a, &mut b);
             for (iv, &vv) in v.iter().enumerate() {
                 let dst = &mut out[(o * nv + iv) * self.inner..(o * nv + iv + 1) * self.inner];
-                for (i, d) in dst.iter_mut().enumerate() {
-                    let j = o * self.inner + i;
-                    *d = amp_log(vv, self.a.get(j), self.b.get(j), half_c);
+                for ((d, &aj), &bj) in dst.iter_mut().zip(&a).zip(&b) {
+                    *d = amp_log(vv, aj, bj, half_c);
                 }
             }
         }
@@ -297,8 +382,7 @@ impl AmpCore {
                 for k in 0..W {
                     let i = g * W + k;
                     let (aj, bj, on) = if i < inner {
-                        let j = o * inner + i;
-                        let (aj, bj) = (self.a.get(j), self.b.get(j));
+                        let (aj, bj) = self.sums(o * inner + i);
                         (aj, bj, test.is_none_or(|t| !t.skips(aj, bj)))
                     } else {
                         (0.0, 0.0, false)

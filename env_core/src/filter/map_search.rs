@@ -61,17 +61,16 @@ impl AmpCore {
         let half_c = c.half_c();
         let inner = c.inner;
         let n_rows = c.a.total.len();
-        // Row j's argmax as (flat index, value). `TwoLevel::get` gives the same sums
-        // as the full grid, so the values match it bit for bit.
+        // Every row's accumulators come from `AmpCore::sums` / `fill_sums`: the same sums
+        // as the full grid's, so the values match it bit for bit.
         // Start from the row of the last MAP (the posterior moves little between
         // two searches): its value makes nearly every other row fail the test below.
         let seed = c.map_row.0.load(Ordering::Relaxed).min(n_rows - 1);
-        let (mut best, mut best_l) = row_argmax(c, &rows, seed, half_c);
+        let (sa, sb) = c.sums(seed);
+        let (mut best, mut best_l) = row_argmax(c, &rows, seed, sa, sb, half_c);
         let mut test = SkipTest::new(best_l, half_c, c.v_abs_max);
         let dormancy = &c.dormancy;
         let mut asleep_below = dormancy.threshold(best_l);
-        let (at, ab) = (&c.a.total[..], &c.a.block[..]);
-        let (bt, bb) = (&c.b.total[..n_rows], &c.b.block[..n_rows]);
         let mut lo = 0;
         // Bounds are computed when the last search found a quarter of the chunks asleep
         // (a sharp posterior) and on every 8th search otherwise: on a broad posterior
@@ -81,7 +80,13 @@ impl AmpCore {
         let bounding =
             dormancy.enabled && (calls % 8 == 0 || 4 * dormancy.asleep.load(Ordering::Relaxed) >= n_chunks);
         let mut asleep = 0;
-        for bound in &dormancy.bounds[..n_chunks] {
+        let (at, ab) = (&c.a.total[..], &c.a.block[..]);
+        let (bt, bb) = (&c.b.total[..], &c.b.block[..]);
+        // A chunk's sums are read as `total + block`. Where the kernel holds some deferred
+        // (and for a partial last chunk) they are first completed into buffers
+        // (`AmpCore::fill_sums`), read as `buffer + 0`: exact, the sums are never −0.
+        let (mut ca, mut cb, zero) = ([0.0; SKIP_CHUNK], [0.0; SKIP_CHUNK], [0.0; SKIP_CHUNK]);
+        for (chunk, bound) in dormancy.bounds[..n_chunks].iter().enumerate() {
             let hi = (lo + SKIP_CHUNK).min(n_rows);
             // A dormant chunk: every computed value of its rows is below `best_l`.
             if f64::from_bits(bound.load(Ordering::Relaxed)) < asleep_below {
@@ -89,36 +94,49 @@ impl AmpCore {
                 lo = hi;
                 continue;
             }
+            let len = hi - lo;
+            let sums = if len == SKIP_CHUNK && !c.chunk_deferred(chunk) {
+                ChunkSums {
+                    at: chunk_at(at, lo),
+                    ab: chunk_at(ab, lo),
+                    bt: chunk_at(bt, lo),
+                    bb: chunk_at(bb, lo),
+                }
+            } else {
+                c.fill_sums(lo, &mut ca[..len], &mut cb[..len]);
+                ChunkSums { at: &ca, ab: &zero, bt: &cb, bb: &zero }
+            };
             // Branch-free test of a whole chunk first (nearly all chunks are skipped), as a
             // bit mask of the rows that may reach the best: only those are visited, without
             // a branch per row.
-            let mut live = test.live_rows(at, ab, bt, bb, lo, hi);
+            let mut live = test.live_rows(&sums, len);
             let all_skip = live == 0;
             if (lo..hi).contains(&seed) {
                 live &= !(1 << (seed - lo));
             }
             while live != 0 {
-                let j = lo + live.trailing_zeros() as usize;
+                let i = live.trailing_zeros() as usize;
                 live &= live - 1;
-                let (flat, l) = row_argmax(c, &rows, j, half_c);
+                let (a, b) = sums.get(i);
+                let (flat, l) = row_argmax(c, &rows, lo + i, a, b, half_c);
                 if l > best_l || (l == best_l && flat < best) {
                     best = flat;
                     best_l = l;
                     test = SkipTest::new(best_l, half_c, c.v_abs_max);
                     asleep_below = dormancy.threshold(best_l);
                     // The rows left to visit, against the new best.
-                    live &= test.live_rows(at, ab, bt, bb, lo, hi);
+                    live &= test.live_rows(&sums, len);
                 }
             }
             // Only a chunk below the best can fall asleep: the others hold a row within
             // the margin of it, so their bound is not worth its divisions.
             if bounding && all_skip {
-                let b = if hi - lo == SKIP_CHUNK {
-                    let chunk = |x| chunk_at(x, lo);
-                    chunk_bound(chunk(at), chunk(ab), chunk(bt), chunk(bb), c.v_abs_max)
+                let b = if len == SKIP_CHUNK {
+                    sums.bound(c.v_abs_max)
                 } else {
-                    (lo..hi).fold(f64::NEG_INFINITY, |m, j| {
-                        m.max(row_bound(at[j] + ab[j], bt[j] + bb[j], c.v_abs_max))
+                    (0..len).fold(f64::NEG_INFINITY, |m, i| {
+                        let (a, b) = sums.get(i);
+                        m.max(row_bound(a, b, c.v_abs_max))
                     })
                 };
                 bound.store(finish_bound(b, half_c).to_bits(), Ordering::Relaxed);
@@ -131,13 +149,13 @@ impl AmpCore {
     }
 }
 
-/// Row `j`'s argmax as (flat index over the full grid, value). `TwoLevel::get` gives the
-/// same sums as the full grid, so the values match it bit for bit. (A function, not a
-/// closure, so that it is compiled inside the AVX2 kernel.)
+/// Row `j`'s argmax as (flat index over the full grid, value), from its accumulators `a`,
+/// `b` ([`AmpCore::sums`]: the same sums as the full grid, so the values match it bit for
+/// bit). (A function, not a closure, so that it is compiled inside the AVX2 kernel.)
 #[inline(always)]
-fn row_argmax(c: &AmpCore, rows: &RowSearch<'_>, j: usize, half_c: f64) -> (usize, f64) {
+fn row_argmax(c: &AmpCore, rows: &RowSearch<'_>, j: usize, a: f64, b: f64, half_c: f64) -> (usize, f64) {
     let (inner, nv) = (c.inner, rows.v.len());
-    let (iv, l) = rows.argmax(c.a.get(j), c.b.get(j), half_c);
+    let (iv, l) = rows.argmax(a, b, half_c);
     (((j / inner) * nv + iv) * inner + j % inner, l)
 }
 
@@ -159,12 +177,6 @@ impl SimdKernel for MapSearch<'_> {
 /// Rows tested at once by the MAP search of the amplitude path.
 pub(super) const SKIP_CHUNK: usize = 32;
 const _: () = assert!(SKIP_CHUNK <= 32, "a chunk's live rows are the bits of a u32");
-
-/// `x[lo..lo + SKIP_CHUNK]` as an array.
-#[inline(always)]
-fn chunk_at(x: &[f64], lo: usize) -> &[f64; SKIP_CHUNK] {
-    x[lo..lo + SKIP_CHUNK].try_into().expect("a whole chunk")
-}
 
 /// The MAP search's test of a row against the best value `t` found so far, without a
 /// division: whether every computed `amp_log(v, a, b, half_c)` of the row (`|v| ≤ vm`) is
@@ -206,23 +218,52 @@ impl SkipTest {
         (b * b < rhs) & (a > 0.0)
     }
 
-    /// Bit `i` set when row `lo + i` (`a = at + ab`, `b = bt + bb`) is not skipped
-    /// ([`SkipTest::skips`]), for the chunk `lo..hi` (at most [`SKIP_CHUNK`] rows): on a
-    /// whole chunk, a fixed trip count the compiler vectorises. (A method, not a closure,
-    /// so that it is compiled inside the AVX2 kernel.)
+    /// Bit `i` set when row `i` of the chunk `sums` (the first `len ≤` [`SKIP_CHUNK`] rows in
+    /// use) is not skipped ([`SkipTest::skips`]): a fixed trip count the compiler
+    /// vectorises, the bits past `len` cleared. (A method, not a closure, so that it is
+    /// compiled inside the AVX2 kernel.)
     #[inline(always)]
-    fn live_rows(&self, at: &[f64], ab: &[f64], bt: &[f64], bb: &[f64], lo: usize, hi: usize) -> u32 {
-        let bit = |j: usize, a: f64, b: f64| u32::from(!self.skips(a, b)) << j;
-        if hi - lo < SKIP_CHUNK {
-            return (lo..hi).fold(0, |m, j| m | bit(j - lo, at[j] + ab[j], bt[j] + bb[j]));
-        }
-        let (at, ab, bt, bb) = (chunk_at(at, lo), chunk_at(ab, lo), chunk_at(bt, lo), chunk_at(bb, lo));
+    fn live_rows(&self, sums: &ChunkSums<'_>, len: usize) -> u32 {
         let mut live = 0;
         for i in 0..SKIP_CHUNK {
-            live |= bit(i, at[i] + ab[i], bt[i] + bb[i]);
+            let (a, b) = sums.get(i);
+            live |= u32::from(!self.skips(a, b)) << i;
         }
-        live
+        if len < SKIP_CHUNK { live & ((1 << len) - 1) } else { live }
     }
+}
+
+/// The accumulators of one chunk of [`SKIP_CHUNK`] rows, `A = at + ab`, `B = bt + bb`.
+struct ChunkSums<'a> {
+    at: &'a [f64; SKIP_CHUNK],
+    ab: &'a [f64; SKIP_CHUNK],
+    bt: &'a [f64; SKIP_CHUNK],
+    bb: &'a [f64; SKIP_CHUNK],
+}
+
+impl ChunkSums<'_> {
+    /// `(A, B)` of row `i` of the chunk.
+    #[inline(always)]
+    fn get(&self, i: usize) -> (f64, f64) {
+        (self.at[i] + self.ab[i], self.bt[i] + self.bb[i])
+    }
+
+    /// The largest [`row_bound`] of the chunk (a fixed trip count the compiler vectorises).
+    #[inline(always)]
+    fn bound(&self, vm: f64) -> f64 {
+        let mut m = f64::NEG_INFINITY;
+        for i in 0..SKIP_CHUNK {
+            let (a, b) = self.get(i);
+            m = m.max(row_bound(a, b, vm));
+        }
+        m
+    }
+}
+
+/// `x[lo..lo + SKIP_CHUNK]` as an array.
+#[inline(always)]
+fn chunk_at(x: &[f64], lo: usize) -> &[f64; SKIP_CHUNK] {
+    x[lo..lo + SKIP_CHUNK].try_into().expect("a whole chunk")
 }
 
 /// Which chunks of [`SKIP_CHUNK`] rows the MAP search may leave unread, and why that is
@@ -330,26 +371,10 @@ impl Dormancy {
 /// Upper bound of a row's peak `B²/2A` with margins for every rounding of its computed
 /// values (`+∞` when `A ≤ 0`, a sum is not finite, or the peak overflows).
 #[inline(always)]
-fn row_bound(a: f64, b: f64, vm: f64) -> f64 {
+pub(super) fn row_bound(a: f64, b: f64, vm: f64) -> f64 {
     let p = (b * b) / (a + a);
     let u = p * (1.0 + 1e-12) + 1e-12 * (vm * b.abs() + 0.5 * (vm * vm) * a);
     if a > 0.0 && u < f64::INFINITY { u } else { f64::INFINITY }
-}
-
-/// The largest [`row_bound`] of a chunk (a fixed trip count the compiler vectorises).
-#[inline(always)]
-fn chunk_bound(
-    at: &[f64; SKIP_CHUNK],
-    ab: &[f64; SKIP_CHUNK],
-    bt: &[f64; SKIP_CHUNK],
-    bb: &[f64; SKIP_CHUNK],
-    vm: f64,
-) -> f64 {
-    let mut m = f64::NEG_INFINITY;
-    for i in 0..SKIP_CHUNK {
-        m = m.max(row_bound(at[i] + ab[i], bt[i] + bb[i], vm));
-    }
-    m
 }
 
 /// A chunk's bound on its computed values from its largest [`row_bound`]: `peak − ½C`

@@ -13,7 +13,7 @@
 //! | `config.rs` | [`FilterConfig`] (grid, `σ`, path), [`FilterPath`] and their validation | `Σ = diag(σ_x², σ_y²)` of (24) |
 //! | `generic.rs` | the generic update: brute force over the full grid | (24)-(25) |
 //! | `amplitude.rs` | the amplitude path: accumulators `A`, `B`, `C`, `L = −½v²A + vB − ½C`, the shape kernel `g = f(r; Ω_a = 1)` | (25) |
-//! | `rankine_kernel.rs` | the factored Rankine kernel of the amplitude path (prefix sums over measurements sorted by radius) | (7)-(8) in (25) |
+//! | `rankine_kernel.rs` | the factored Rankine kernel of the amplitude path (prefix sums over measurements sorted by radius; the updates of rows far below the best deferred by band until a band change or the fold) | (7)-(8) in (25) |
 //! | `map_search.rs` | the MAP search: full scan (generic), row skip test and windowed row search (amplitude) | `Ω̂`, after (25) |
 //! | `summary.rs` | [`PosteriorSummary`]: MAP, mean, standard deviation, marginals, entropy; 2-D log marginals | (23) normalised |
 //!

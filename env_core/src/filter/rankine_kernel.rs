@@ -6,8 +6,9 @@
 //! through [`FlowModel::amplitude_kernel`](crate::flow::FlowModel::amplitude_kernel).
 
 use super::GridAxis;
+use super::map_search::SKIP_CHUNK;
 use crate::flow::{RankineVortex, Vec2};
-use crate::lanes::{F8, SimdKernel, exp, with_simd};
+use crate::lanes::{F8, Lanes, Real, SimdKernel, exp, with_simd};
 
 /// Bounds inside which the factors `‖r‖^(−μ)`, `r_j^μ` (and their squares) are used.
 const FACTOR_RANGE: std::ops::RangeInclusive<f64> = 1e-100..=1e100;
@@ -21,6 +22,35 @@ fn exp_lanes_into(dst: &mut [f64], arg: impl Fn(usize) -> f64) {
     for (c, chunk) in dst.chunks_mut(8).enumerate() {
         let x = F8::from_fn(|k| if k < chunk.len() { arg(c * 8 + k) } else { 0.0 });
         chunk.copy_from_slice(&exp(x).0[..chunk.len()]);
+    }
+}
+
+/// One row of the factored update: `a += (q q) sw + ia`, `b += q sc + ib` node by node (`Q²`
+/// as `q * q` rather than a table: one memory stream less, and this loop is bound by loads
+/// and stores). Four nodes at a time in explicit lanes: written as a zip of the five slices,
+/// the compiler guarded the vector loop with a runtime overlap test of the two output rows
+/// (~100 instructions per row, a third of the row's cost on a 50-node axis).
+#[inline(always)]
+fn add_row(a: &mut [f64], b: &mut [f64], q: &[f64], sw: &[f64], sc: &[f64], ia: f64, ib: f64) {
+    type F4 = Lanes<4>;
+    let n = a.len();
+    let (q, sw, sc, b) = (&q[..n], &sw[..n], &sc[..n], &mut b[..n]);
+    let (ia4, ib4) = (F4::splat(ia), F4::splat(ib));
+    let four = |x: &[f64]| -> F4 { Lanes(<[f64; 4]>::try_from(x).expect("four nodes")) };
+    let whole = n / 4 * 4;
+    let rows = a[..whole].chunks_exact_mut(4).zip(b[..whole].chunks_exact_mut(4));
+    let factors = q.chunks_exact(4).zip(sw.chunks_exact(4)).zip(sc.chunks_exact(4));
+    for ((a4, b4), ((q4, sw4), sc4)) in rows.zip(factors) {
+        // Every load before the stores: no overlap test needed.
+        let (q4, av, bv) = (four(q4), four(a4), four(b4));
+        let na = av + ((q4 * q4) * four(sw4) + ia4);
+        let nb = bv + (q4 * four(sc4) + ib4);
+        a4.copy_from_slice(&na.0);
+        b4.copy_from_slice(&nb.0);
+    }
+    for i in whole..n {
+        a[i] += (q[i] * q[i]) * sw[i] + ia;
+        b[i] += q[i] * sc[i] + ib;
     }
 }
 
@@ -67,6 +97,25 @@ struct Prepared {
 /// from prefix sums over the sorted measurements: `O(n_r n_μ + N n_μ)` per update instead
 /// of `O(N n_r n_μ)`, no transcendental call per node, a few ulps of error. Radii or
 /// exponents so extreme that a factor leaves [`FACTOR_RANGE`] fall back to `powf` per node.
+///
+/// # Deferred bands
+/// The rows with the same `m_j` form a *band* `m` (contiguous: `m_j` falls as `r_j`
+/// grows), and every row of band `m` receives the same sums `S_m = (Σ_{k<m} w P², Σ_{k<m}
+/// c P, Σ_{k≥m} w ‖r‖², Σ_{k≥m} c ‖r‖)`. The rows chosen at a fold as *frozen*
+/// ([`RankineKernel::freeze`]; the filter freezes the rows whose log posterior lies far
+/// below the best, which the MAP search leaves unread) are not added to row by row: while
+/// band `m` keeps its frozen rows from one update to the next, its sums are accumulated
+/// once (`O(n_μ)`) in [`Deferred`], and added to those rows (`O(rows · n_μ)`, the formula
+/// above with `S_m` replaced by its accumulation) only when the band's rows change (a
+/// vehicle crossed some `r_j`) or at the next fold ([`RankineKernel::flush`], at most
+/// [`FOLD_UPDATES`](super::FOLD_UPDATES) updates later). The other rows are added to at
+/// every update. A reader sees `total + (block + pending)` ([`RankineKernel::pending`],
+/// [`RankineKernel::fill_sums`]), bit for bit the value the flush will store. Which rows
+/// are frozen and when a band is flushed depend on the accumulators and the measurements
+/// alone, never on what was read, so the accumulators' bits are a function of the update
+/// sequence. The sums accumulated are the terms the rows would have received (sums of
+/// non-negative `w P²` for `A`), grouped over at most one fold block: the rounding stays
+/// within that of the block sums.
 #[derive(Clone, Debug)]
 pub(super) struct RankineKernel {
     /// `r_max` nodes `r_j` (non-decreasing) and `1/r_j`, `1/r_j²`.
@@ -90,11 +139,44 @@ pub(super) struct RankineKernel {
     sum_cp: Vec<f64>,
     in_w: Vec<f64>,
     in_c: Vec<f64>,
+    /// The bands' sums not yet added to the rows (struct docs, "Deferred bands").
+    deferred: Deferred,
+}
+
+/// [`Deferred::row`] of a row whose block sums are complete.
+const NO_BAND: u32 = u32::MAX;
+
+/// The pending sums of the bands (see [`RankineKernel`], "Deferred bands"): per band `m`
+/// (`m` measurements outside the cores of its rows), its rows and the accumulation of its
+/// sums `S_m` since it last started.
+#[derive(Clone, Debug, Default)]
+struct Deferred {
+    /// Rows `lo..hi` of each band with pending sums (`lo == hi`: none pending).
+    range: Vec<(usize, usize)>,
+    /// Scratch: the bands' rows at the current update.
+    next: Vec<(usize, usize)>,
+    /// `Σ_t Σ_{k<m} w_k P_kl²` and `Σ_t Σ_{k<m} c_k P_kl` (`n_μ` per band).
+    w: Vec<f64>,
+    c: Vec<f64>,
+    /// `Σ_t Σ_{k≥m} w_k ‖r_k‖²` and `Σ_t Σ_{k≥m} c_k ‖r_k‖` per band.
+    in_w: Vec<f64>,
+    in_c: Vec<f64>,
+    /// The band each `r_max` row belongs to, [`NO_BAND`] when none is pending.
+    row: Vec<u32>,
+    /// The rows whose updates are deferred (the others are added to at every update),
+    /// chosen at every fold ([`RankineKernel::freeze`]).
+    frozen: Vec<bool>,
+    /// Whether some row is frozen.
+    any_frozen: bool,
+    /// The first and last row of each chunk of the MAP search
+    /// ([`SKIP_CHUNK`](super::map_search::SKIP_CHUNK) nodes).
+    chunk_rows: Vec<(usize, usize)>,
 }
 
 impl RankineKernel {
     pub(super) fn new(r_max: &[f64], mu: &GridAxis) -> Self {
         let (dmu, mu) = (mu.step(), mu.nodes());
+        let n_mu = mu.len();
         let pow_r: Vec<f64> = r_max.iter().flat_map(|r| mu.iter().map(move |m| r.powf(*m))).collect();
         let factored = pow_r.iter().all(|x| FACTOR_RANGE.contains(x));
         Self {
@@ -111,6 +193,17 @@ impl RankineKernel {
             sum_cp: Vec::new(),
             in_w: Vec::new(),
             in_c: Vec::new(),
+            deferred: Deferred {
+                row: vec![NO_BAND; r_max.len()],
+                frozen: vec![false; r_max.len()],
+                chunk_rows: (0..(r_max.len() * n_mu).div_ceil(SKIP_CHUNK))
+                    .map(|c| {
+                        let hi = ((c + 1) * SKIP_CHUNK).min(r_max.len() * n_mu);
+                        (c * SKIP_CHUNK / n_mu, (hi - 1) / n_mu)
+                    })
+                    .collect(),
+                ..Deferred::default()
+            },
         }
     }
 
@@ -220,6 +313,7 @@ impl RankineKernel {
             }
         }
         if !ok {
+            self.flush(a, b);
             self.update_direct(a, b, n);
             return false;
         }
@@ -232,14 +326,30 @@ impl RankineKernel {
             self.in_c[k] = self.in_c[k + 1] + c * rad;
         }
         // Rows in increasing r_j: the measurements outside its core are the first m_j.
+        // The bands of this update (struct docs, "Deferred bands").
+        let d = &mut self.deferred;
+        if d.range.len() < n + 1 {
+            d.range.resize(n + 1, (0, 0));
+            d.next.resize(n + 1, (0, 0));
+            d.w.resize((n + 1) * n_mu, 0.0);
+            d.c.resize((n + 1) * n_mu, 0.0);
+            d.in_w.resize(n + 1, 0.0);
+            d.in_c.resize(n + 1, 0.0);
+        }
+        d.next.fill((0, 0));
         let mut m = n;
-        let rows = a.chunks_exact_mut(n_mu).zip(b.chunks_exact_mut(n_mu));
-        for (j, (arow, brow)) in rows.enumerate() {
-            let r = self.r_max[j];
+        for (j, &r) in self.r_max.iter().enumerate() {
             while m > 0 && self.prepared[m - 1].rad <= r {
                 m -= 1;
             }
+            if d.frozen[j] {
+                // Band m's frozen rows lie within `next[m]` (first to last frozen row).
+                let band = &mut d.next[m];
+                *band = if band.0 == band.1 { (j, j + 1) } else { (band.0, j + 1) };
+                continue;
+            }
             let (ia, ib) = (self.in_w[m] * self.inv_r2[j], self.in_c[m] * self.inv_r[j]);
+            let (arow, brow) = (&mut a[j * n_mu..(j + 1) * n_mu], &mut b[j * n_mu..(j + 1) * n_mu]);
             if m == 0 {
                 for (a, b) in arow.iter_mut().zip(brow.iter_mut()) {
                     *a += ia;
@@ -248,15 +358,190 @@ impl RankineKernel {
                 continue;
             }
             let (sw, sc) = (&self.sum_wp[m * n_mu..(m + 1) * n_mu], &self.sum_cp[m * n_mu..(m + 1) * n_mu]);
-            let q = &self.pow_r[j * n_mu..(j + 1) * n_mu];
-            // `Q²` as `q * q` here rather than loaded from a table (the same rounding as the
-            // table had, one memory stream less: this loop is bound by loads and stores).
-            for ((((a, b), &q), &sw), &sc) in arow.iter_mut().zip(brow.iter_mut()).zip(q).zip(sw).zip(sc) {
-                *a += (q * q) * sw + ia;
-                *b += q * sc + ib;
+            add_row(arow, brow, &self.pow_r[j * n_mu..(j + 1) * n_mu], sw, sc, ia, ib);
+        }
+        for band in 0..d.range.len() {
+            let (old, new) = (d.range[band], d.next[band]);
+            let span = band * n_mu..(band + 1) * n_mu;
+            if new.0 == new.1 {
+                // Not a band of this update (m > n or no row): what it holds goes to its rows.
+                if old.0 != old.1 {
+                    Self::flush_band(&self.pow_r, &self.inv_r, &self.inv_r2, d, band, a, b);
+                }
+                continue;
+            }
+            let (sw, sc) = (&self.sum_wp[span.clone()], &self.sum_cp[span.clone()]);
+            if old == new {
+                for ((pw, pc), (&w, &c)) in
+                    d.w[span.clone()].iter_mut().zip(&mut d.c[span]).zip(sw.iter().zip(sc))
+                {
+                    *pw += w;
+                    *pc += c;
+                }
+                d.in_w[band] += self.in_w[band];
+                d.in_c[band] += self.in_c[band];
+            } else {
+                if old.0 != old.1 {
+                    Self::flush_band(&self.pow_r, &self.inv_r, &self.inv_r2, d, band, a, b);
+                }
+                d.w[span.clone()].copy_from_slice(sw);
+                d.c[span].copy_from_slice(sc);
+                d.in_w[band] = self.in_w[band];
+                d.in_c[band] = self.in_c[band];
+                d.range[band] = new;
+                for (row, _) in
+                    d.row[new.0..new.1].iter_mut().zip(&d.frozen[new.0..new.1]).filter(|(_, f)| **f)
+                {
+                    *row = band as u32;
+                }
             }
         }
         true
+    }
+
+    /// Adds band `band`'s pending sums to its rows of `(A, B)` and marks it empty: row `j`
+    /// node `l` gets `(Q_jl Q_jl) Σw + Σ_in w · r_j⁻²` and `Q_jl Σc + Σ_in c · r_j⁻¹`
+    /// (band 0, every measurement inside the core: the second terms only), the values
+    /// [`RankineKernel::pending`] reads. The band's rows keep their [`Deferred::row`]: the
+    /// caller assigns them.
+    #[inline(always)]
+    fn flush_band(
+        pow_r: &[f64],
+        inv_r: &[f64],
+        inv_r2: &[f64],
+        d: &mut Deferred,
+        band: usize,
+        a: &mut [f64],
+        b: &mut [f64],
+    ) {
+        let n_mu = pow_r.len() / inv_r.len();
+        let (lo, hi) = d.range[band];
+        let (pw, pc) = (&d.w[band * n_mu..(band + 1) * n_mu], &d.c[band * n_mu..(band + 1) * n_mu]);
+        for j in (lo..hi).filter(|&j| d.frozen[j]) {
+            let (ia, ib) = (d.in_w[band] * inv_r2[j], d.in_c[band] * inv_r[j]);
+            let (arow, brow) = (&mut a[j * n_mu..(j + 1) * n_mu], &mut b[j * n_mu..(j + 1) * n_mu]);
+            if band == 0 {
+                for (a, b) in arow.iter_mut().zip(brow.iter_mut()) {
+                    *a += ia;
+                    *b += ib;
+                }
+                continue;
+            }
+            add_row(arow, brow, &pow_r[j * n_mu..(j + 1) * n_mu], pw, pc, ia, ib);
+        }
+        d.range[band] = (0, 0);
+    }
+
+    /// Adds every band's pending sums to its rows of `(A, B)` (the block sums): after it
+    /// the accumulators are complete. Called before a fold and by the direct form.
+    pub(super) fn flush(&mut self, a: &mut [f64], b: &mut [f64]) {
+        let d = &mut self.deferred;
+        for band in 0..d.range.len() {
+            if d.range[band].0 != d.range[band].1 {
+                Self::flush_band(&self.pow_r, &self.inv_r, &self.inv_r2, d, band, a, b);
+            }
+        }
+        d.row.fill(NO_BAND);
+    }
+
+    /// Drops every pending sum and defers no row (back to the prior, with the accumulators).
+    pub(super) fn clear(&mut self) {
+        self.deferred.range.fill((0, 0));
+        self.deferred.row.fill(NO_BAND);
+        self.deferred.frozen.fill(false);
+        self.deferred.any_frozen = false;
+    }
+
+    /// Chooses the rows whose updates are deferred until the next fold: `frozen(j)` for
+    /// row `j`. Only right after a [`RankineKernel::flush`] (nothing pending).
+    pub(super) fn freeze(&mut self, frozen: impl Fn(usize) -> bool) {
+        debug_assert!(self.deferred.row.iter().all(|&r| r == NO_BAND), "freeze with sums pending");
+        for (j, f) in self.deferred.frozen.iter_mut().enumerate() {
+            *f = frozen(j);
+        }
+        self.deferred.any_frozen = self.deferred.frozen.contains(&true);
+    }
+
+    /// Whether some row of chunk `chunk` of the MAP search has sums pending.
+    #[inline(always)]
+    pub(super) fn chunk_pending(&self, chunk: usize) -> bool {
+        let d = &self.deferred;
+        d.any_frozen && {
+            let (lo, hi) = d.chunk_rows[chunk];
+            d.row[lo..=hi].iter().any(|&b| b != NO_BAND)
+        }
+    }
+
+    /// The pending `(ΔA, ΔB)` of node `j` (row-major over `(r_max, μ)`), the very values a
+    /// flush adds to its block sums; `None` when nothing is pending for its row.
+    #[inline(always)]
+    pub(super) fn pending(&self, j: usize) -> Option<(f64, f64)> {
+        let n_mu = self.mu.len();
+        let (r, l) = (j / n_mu, j % n_mu);
+        let band = self.deferred.row[r];
+        if band == NO_BAND {
+            return None;
+        }
+        let (d, band) = (&self.deferred, band as usize);
+        let (ia, ib) = (d.in_w[band] * self.inv_r2[r], d.in_c[band] * self.inv_r[r]);
+        if band == 0 {
+            return Some((ia, ib));
+        }
+        let q = self.pow_r[j];
+        Some(((q * q) * d.w[band * n_mu + l] + ia, q * d.c[band * n_mu + l] + ib))
+    }
+
+    /// The complete sums `A = total + (block + pending)`, `B` likewise, of the nodes
+    /// `lo..lo + out_a.len()` (row-major over `(r_max, μ)`) into `out_a`, `out_b`: the bits of
+    /// [`TwoLevel::get`](super::TwoLevel) after a flush, one row segment at a time.
+    #[inline(always)]
+    pub(super) fn fill_sums(
+        &self,
+        a: &super::TwoLevel,
+        b: &super::TwoLevel,
+        lo: usize,
+        out_a: &mut [f64],
+        out_b: &mut [f64],
+    ) {
+        let n_mu = self.mu.len();
+        let end = lo + out_a.len();
+        let mut j = lo;
+        while j < end {
+            let r = j / n_mu;
+            let seg = j..((r + 1) * n_mu).min(end);
+            let (oa, ob) =
+                (&mut out_a[seg.start - lo..seg.end - lo], &mut out_b[seg.start - lo..seg.end - lo]);
+            let (at, ab, bt, bb) =
+                (&a.total[seg.clone()], &a.block[seg.clone()], &b.total[seg.clone()], &b.block[seg.clone()]);
+            let band = self.deferred.row[r];
+            let sums = oa.iter_mut().zip(ob.iter_mut()).zip(at.iter().zip(ab)).zip(bt.iter().zip(bb));
+            if band == NO_BAND {
+                for (((oa, ob), (&at, &ab)), (&bt, &bb)) in sums {
+                    *oa = at + ab;
+                    *ob = bt + bb;
+                }
+            } else {
+                let (d, band) = (&self.deferred, band as usize);
+                let (ia, ib) = (d.in_w[band] * self.inv_r2[r], d.in_c[band] * self.inv_r[r]);
+                if band == 0 {
+                    for (((oa, ob), (&at, &ab)), (&bt, &bb)) in sums {
+                        *oa = at + (ab + ia);
+                        *ob = bt + (bb + ib);
+                    }
+                } else {
+                    let l0 = band * n_mu + seg.start - r * n_mu;
+                    let q = &self.pow_r[seg.clone()];
+                    let (pw, pc) = (&d.w[l0..l0 + q.len()], &d.c[l0..l0 + q.len()]);
+                    for ((((oa, ob), (&at, &ab)), (&bt, &bb)), ((&q, &pw), &pc)) in
+                        sums.zip(q.iter().zip(pw).zip(pc))
+                    {
+                        *oa = at + (ab + ((q * q) * pw + ia));
+                        *ob = bt + (bb + (q * pc + ib));
+                    }
+                }
+            }
+            j = seg.end;
+        }
     }
 
     /// The direct form, for factors outside [`FACTOR_RANGE`]: `h = (‖r‖/r_j)^(−μ_l)` by
@@ -308,6 +593,73 @@ mod tests {
             }
         }
         (factored, worst)
+    }
+
+    /// Forty updates of fleets of 1 to 6 vehicles whose radii cross `r_max` nodes (bands
+    /// start, grow, move, vanish, one beyond the fleet), some rows deferred and some not,
+    /// the choice changed halfway: after every update, reading through
+    /// [`RankineKernel::pending`] gives the bits a flush stores, and the accumulators equal
+    /// the direct sums with `RankineVortex::profile` over every update to 1e-12.
+    #[test]
+    fn deferred_bands_read_what_the_flush_stores() {
+        let r_max: Vec<f64> = (0..12).map(|j| 4.0 + 4.0 * j as f64).collect();
+        let mu = GridAxis::new(0.0, 1.5, 20);
+        let mu_nodes = mu.nodes();
+        let (ivx, ivy) = (100.0, 50.0);
+        let mut k = RankineKernel::new(&r_max, &mu);
+        let n = r_max.len() * mu.n;
+        let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+        let (mut want_a, mut want_b) = (vec![0.0; n], vec![0.0; n]);
+        // Deferred rows with gaps between them; halfway, a fold's flush and another choice.
+        k.freeze(|j| j % 3 != 1);
+        for t in 0..40 {
+            if t == 20 {
+                k.flush(&mut a, &mut b);
+                assert!((0..n).all(|j| k.pending(j).is_none()));
+                k.freeze(|j| j >= 4);
+            }
+            let fleet = [3, 3, 3, 6, 6, 1, 1, 4][t / 5];
+            let positions: Vec<Vec2> = (0..fleet)
+                .map(|i| {
+                    let (ph, rad) = (0.3 * t as f64 + i as f64, 6.0 + 7.0 * i as f64 + 0.9 * t as f64 % 9.0);
+                    Vec2::new(rad * ph.cos(), rad * ph.sin())
+                })
+                .collect();
+            let meas: Vec<f64> = (0..2 * fleet).map(|i| 0.1 * (i as f64 - 2.5) + 0.01 * t as f64).collect();
+            assert!(k.update(&mut a, &mut b, ivx, ivy, &positions, &meas));
+            for (j, &r) in r_max.iter().enumerate() {
+                for (l, &m) in mu_nodes.iter().enumerate() {
+                    for (p, me) in positions.iter().zip(meas.chunks_exact(2)) {
+                        let rad = p.norm();
+                        let (tx, ty) = (-p.y / rad, p.x / rad);
+                        let h = RankineVortex::profile(r, m, rad);
+                        want_a[j * mu.n + l] += (tx * tx * ivx + ty * ty * ivy) * h * h;
+                        want_b[j * mu.n + l] += (tx * me[0] * ivx + ty * me[1] * ivy) * h;
+                    }
+                }
+            }
+            let read: Vec<(f64, f64)> = (0..n)
+                .map(|j| k.pending(j).map_or((a[j], b[j]), |(pa, pb)| (a[j] + pa, b[j] + pb)))
+                .collect();
+            let (mut flushed, mut fa, mut fb) = (k.clone(), a.clone(), b.clone());
+            flushed.flush(&mut fa, &mut fb);
+            for j in 0..n {
+                assert_eq!(
+                    (read[j].0.to_bits(), read[j].1.to_bits()),
+                    (fa[j].to_bits(), fb[j].to_bits()),
+                    "update {t}, node {j}"
+                );
+                assert!((fa[j] - want_a[j]).abs() <= 1e-12 * want_a[j].abs(), "update {t}, node {j}: A");
+                assert!(
+                    (fb[j] - want_b[j]).abs() <= 1e-12 * (want_b[j].abs() + want_a[j]),
+                    "update {t}, node {j}: B"
+                );
+            }
+            // Some updates keep a band: something is still pending.
+            if t == 2 {
+                assert!((0..n).any(|j| k.pending(j).is_some()));
+            }
+        }
     }
 
     #[test]

@@ -69,7 +69,8 @@ impl GridFilter {
                 let v = &self.nodes[c.axis];
                 let iv = (map_index / c.inner) % v.len();
                 let j = (map_index / c.inner / v.len()) * c.inner + map_index % c.inner;
-                let max = amp_log(v[iv], c.a.get(j), c.b.get(j), c.half_c());
+                let (a, b) = c.sums(j);
+                let max = amp_log(v[iv], a, b, c.half_c());
                 let sums = c.mass_sums(v, max);
                 // The outer spans and the inner indices are row-major over the axes
                 // before and after the amplitude axis.
