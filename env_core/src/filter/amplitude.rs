@@ -17,7 +17,7 @@
 //! [`FlowModel::velocity`] ([`shape_update`]).
 
 use super::grid::{GridAxis, stride, unravel_iter};
-use super::map_search::{Dormancy, RowHint, SkipTest, row_bound};
+use super::map_search::{Dormancy, RowHint, SkipTest};
 use super::rankine_kernel::RankineKernel;
 use super::{FilterConfig, LOG_CEIL, LOG_FLOOR, TwoLevel, clamp_log};
 use crate::flow::{AmplitudeKernel, FlowModel, RankineVortex, Vec2};
@@ -85,9 +85,11 @@ pub(super) struct AmpCore {
     pub(super) dormancy: Dormancy,
     /// How `g` is computed.
     pub(super) kernel: Kernel,
-    /// The largest peak `B²/2A − ½C` at the last fold (NaN before the first): how fast the
-    /// best value falls ([`AmpCore::choose_frozen`]).
+    /// The MAP's log posterior at the last fold (NaN before the first): how fast the best
+    /// value falls ([`AmpCore::choose_frozen`]).
     fold_top: f64,
+    /// No update since the prior ([`AmpCore::is_flat`]).
+    pub(super) prior: bool,
 }
 
 impl AmpCore {
@@ -132,6 +134,7 @@ impl AmpCore {
             dormancy,
             kernel,
             fold_top: f64::NAN,
+            prior: true,
         }
     }
 
@@ -142,6 +145,7 @@ impl AmpCore {
         self.c = [0.0; 2];
         self.dormancy.clear();
         self.fold_top = f64::NAN;
+        self.prior = true;
         if let Kernel::Rankine(k) = &mut self.kernel {
             k.clear();
         }
@@ -181,47 +185,47 @@ impl AmpCore {
         }
         let half_c = self.half_c();
         self.dormancy.record(measurements, ivx, ivy, half_c);
+        self.prior = false;
     }
 
     /// Folds the block sums of `A`, `B`, `C` into their totals ([`TwoLevel::fold`]), the
-    /// kernel's deferred sums first added to the blocks.
-    pub(super) fn fold(&mut self) {
+    /// kernel's deferred sums first added to the blocks; then chooses the rows the kernel
+    /// defers next ([`AmpCore::choose_frozen`]; `v` = the amplitude nodes).
+    pub(super) fn fold(&mut self, v: &[f64]) {
         if let Kernel::Rankine(k) = &mut self.kernel {
             k.flush(&mut self.a.block, &mut self.b.block);
         }
         self.a.fold(|x| x);
         self.b.fold(|x| x);
         self.c = [self.c[0] + self.c[1], 0.0];
-        self.choose_frozen();
+        self.choose_frozen(v);
     }
 
     /// The rows of `r_max` whose updates the Rankine kernel defers until the next fold
-    /// ([`RankineKernel::freeze`]): those whose every node's peak `B²/2A − ½C` lies below
-    /// the largest by more than twice what the largest fell over the last block, plus 1 —
-    /// rows the MAP search will not need to read before the next fold. A function of the
-    /// accumulators alone (never of what was read), so the accumulators' bits stay a
-    /// function of the update sequence. Only a choice of work: any choice gives a correct
-    /// filter.
-    fn choose_frozen(&mut self) {
-        let half_c = self.half_c();
-        let Kernel::Rankine(k) = &mut self.kernel else { return };
-        let (vm, inner) = (self.v_abs_max, self.inner);
-        let (at, bt) = (&self.a.total, &self.b.total);
-        let peaks: Vec<f64> = (0..self.outer)
-            .map(|o| {
-                let j = o * inner..(o + 1) * inner;
-                j.fold(f64::NEG_INFINITY, |m, j| m.max(row_bound(at[j], bt[j], vm)))
-            })
-            .collect();
-        let top_p = peaks.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let top = top_p - half_c;
-        let margin = 2.0 * (self.fold_top - top) + 1.0;
-        self.fold_top = top;
-        if top.is_finite() && margin.is_finite() && margin >= 0.0 {
-            k.freeze(|o| peaks[o] < top_p - margin);
-        } else {
-            k.freeze(|_| false);
+    /// ([`RankineKernel::freeze`]): those where every node's peak `B²/2A − ½C` lies below
+    /// the MAP's value by more than twice what that value fell over the last block, plus 1
+    /// — rows the MAP search is unlikely to read before the next fold. A function of the
+    /// accumulators alone (the MAP does not depend on where its search starts), never of
+    /// what was read, so the accumulators' bits stay a function of the update sequence.
+    /// Only a choice of work: any choice gives the same posterior up to rounding.
+    fn choose_frozen(&mut self, v: &[f64]) {
+        if !matches!(self.kernel, Kernel::Rankine(_)) {
+            return;
         }
+        let (map, nv, inner, half_c) = (self.map_index(v), v.len(), self.inner, self.half_c());
+        let (a, b) = self.sums((map / inner / nv) * inner + map % inner);
+        let best = amp_log(v[(map / inner) % nv], a, b, half_c);
+        let margin = 2.0 * (self.fold_top - best) + 1.0;
+        self.fold_top = best;
+        // Every node of row `o` below: `a > 0` and `b² < 2a (best − margin + ½C)`.
+        let t2 = 2.0 * ((best - margin) + half_c);
+        let ok = best > LOG_FLOOR && t2.is_finite() && margin.is_finite() && margin >= 0.0;
+        let (at, bt) = (&self.a.total, &self.b.total);
+        let Kernel::Rankine(k) = &mut self.kernel else { return };
+        k.freeze(|o| {
+            ok && (o * inner..(o + 1) * inner)
+                .fold(true, |f, j| f & (at[j] > 0.0) & (bt[j] * bt[j] < at[j] * t2))
+        });
     }
 
     /// The accumulators `(A, B)` of node `j` of the grid of `Ω'`: `total + block`, plus what
@@ -247,6 +251,14 @@ impl AmpCore {
             Kernel::Rankine(k) => k.chunk_pending(chunk),
             Kernel::Shape => false,
         }
+    }
+
+    /// Whether the state is the prior (no update since [`AmpCore::new`] or
+    /// [`AmpCore::clear`]): every accumulator 0, `L = 0` at every node, the posterior
+    /// uniform.
+    #[inline(always)]
+    pub(super) fn is_flat(&self) -> bool {
+        self.prior
     }
 
     /// [`AmpCore::sums`] of the nodes `lo..lo + out_a.len()` into `out_a`, `out_b`.
@@ -348,7 +360,21 @@ impl AmpCore {
     /// below `max − 1000` (the MAP search's [`SkipTest`]) is not evaluated, nor a whole
     /// span of such rows; for a group of lanes all below `−708` only `L` is evaluated (no
     /// `exp`, no sums).
+    ///
+    /// The prior ([`AmpCore::is_flat`], at every reset) is not evaluated: every `e` is
+    /// `exp(0) = 1`, so every sum is a count (exact in `f64`), `T = 0` — the bits the pass
+    /// gives (test `flat_mass_sums_are_the_pass_bits`).
     pub(super) fn mass_sums(&self, v: &[f64], max: f64) -> MassSums {
+        if self.is_flat() {
+            let (nv, inner, outer) = (v.len(), self.inner, self.outer);
+            return MassSums {
+                outer: vec![(nv * inner) as f64; outer],
+                amp: vec![(outer * inner) as f64; nv],
+                inner: vec![(outer * nv) as f64; inner],
+                sum: (outer * nv * inner) as f64,
+                weighted: 0.0,
+            };
+        }
         with_simd(MassPass { core: self, v, max })
     }
 
@@ -464,6 +490,37 @@ pub(super) fn shape_update(
 mod tests {
     use super::*;
     use crate::lanes::F4;
+
+    /// The flat shortcut of `mass_sums` gives the bits of the full pass (the prior of the
+    /// paper grid and of a small grid, with and without `C`).
+    #[test]
+    fn flat_mass_sums_are_the_pass_bits() {
+        use crate::filter::{FilterConfig, GridAxis, GridSpec};
+        let small = GridSpec {
+            axes: vec![GridAxis::new(2.0, 9.0, 7), GridAxis::new(0.1, 1.0, 5), GridAxis::new(0.0, 1.0, 3)],
+        };
+        for grid in [GridSpec::paper(), small] {
+            let config = FilterConfig { grid, ..FilterConfig::default() };
+            let shape = config.grid.shape();
+            let nodes: Vec<Vec<f64>> = config.grid.axes.iter().map(GridAxis::nodes).collect();
+            let mut core = AmpCore::new(&RankineVortex, &config, &shape, &nodes, RankineVortex::V_MAX);
+            for c in [0.0, 3.7] {
+                // (`C` of updates at the centre: still `A = B = 0`, `L = −½C` everywhere.)
+                core.c = [c, 0.0];
+                assert!(core.is_flat());
+                let v = &nodes[RankineVortex::V_MAX];
+                let max = amp_log(v[0], 0.0, 0.0, core.half_c());
+                let (short, full) = (core.mass_sums(v, max), with_simd(MassPass { core: &core, v, max }));
+                let bits = |m: &MassSums| {
+                    let mut b: Vec<u64> =
+                        m.outer.iter().chain(&m.amp).chain(&m.inner).map(|x| x.to_bits()).collect();
+                    b.extend([m.sum.to_bits(), m.weighted.to_bits()]);
+                    b
+                };
+                assert_eq!(bits(&short), bits(&full), "grid {shape:?}, C {c}");
+            }
+        }
+    }
 
     /// `amp_log_lanes` carries `amp_log`'s bits in every lane, clamped and NaN inputs
     /// included (the summary's mass pass and the MAP search must agree on the MAP's value).

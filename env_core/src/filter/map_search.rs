@@ -56,6 +56,10 @@ impl AmpCore {
     #[inline(always)]
     fn map_index_here(&self, v: &[f64]) -> usize {
         let c = self;
+        // The prior: every node ties (`L = 0`), the lowest flat index wins.
+        if c.is_flat() {
+            return 0;
+        }
         let nv = v.len();
         let rows = RowSearch::new(v, c.dv, c.v_abs_max, c.window_ok);
         let half_c = c.half_c();
@@ -371,7 +375,7 @@ impl Dormancy {
 /// Upper bound of a row's peak `B²/2A` with margins for every rounding of its computed
 /// values (`+∞` when `A ≤ 0`, a sum is not finite, or the peak overflows).
 #[inline(always)]
-pub(super) fn row_bound(a: f64, b: f64, vm: f64) -> f64 {
+fn row_bound(a: f64, b: f64, vm: f64) -> f64 {
     let p = (b * b) / (a + a);
     let u = p * (1.0 + 1e-12) + 1e-12 * (vm * b.abs() + 0.5 * (vm * vm) * a);
     if a > 0.0 && u < f64::INFINITY { u } else { f64::INFINITY }
@@ -554,6 +558,8 @@ mod tests {
                 core.b.block[j] = b - b * sb;
             }
             core.c = [c, 0.5 * c];
+            // Accumulators written by hand: not the prior.
+            core.prior = false;
             core.map_row.0.store(seed, Ordering::Relaxed);
             let v = &nodes[RankineVortex::V_MAX];
             let mut raw = vec![0.0; shape.iter().product()];

@@ -354,7 +354,7 @@ impl GridFilter {
         if self.updates % u64::from(FOLD_UPDATES) == 0 {
             match &mut self.core {
                 Core::Generic { log_post } => log_post.fold(clamp_log),
-                Core::Amplitude(c) => c.fold(),
+                Core::Amplitude(c) => c.fold(&self.nodes[c.axis]),
             }
         }
         self.measurements += positions.len() as u64;
