@@ -54,6 +54,37 @@ fn add_row(a: &mut [f64], b: &mut [f64], q: &[f64], sw: &[f64], sc: &[f64], ia: 
     }
 }
 
+/// One row of the prefix sums: `nw = pw + w (p p)`, `nc = pc + c p` node by node, and
+/// whether every `p` lies inside [`FACTOR_RANGE`] (NaN: outside). Four nodes at a time in
+/// explicit lanes, as [`add_row`] (the zip form ran scalar: ~10 instructions a node).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn prefix_row(nw: &mut [f64], nc: &mut [f64], pw: &[f64], pc: &[f64], p: &[f64], w: f64, c: f64) -> bool {
+    type F4 = Lanes<4>;
+    let n = p.len();
+    let (nw, nc, pw, pc) = (&mut nw[..n], &mut nc[..n], &pw[..n], &pc[..n]);
+    let (lo, hi) = (F4::splat(*FACTOR_RANGE.start()), F4::splat(*FACTOR_RANGE.end()));
+    let (w4, c4) = (F4::splat(w), F4::splat(c));
+    let four = |x: &[f64]| -> F4 { Lanes(<[f64; 4]>::try_from(x).expect("four nodes")) };
+    let whole = n / 4 * 4;
+    let mut inside = F4::less_eq(lo, hi);
+    let outs = nw[..whole].chunks_exact_mut(4).zip(nc[..whole].chunks_exact_mut(4));
+    let ins = pw.chunks_exact(4).zip(pc.chunks_exact(4)).zip(p.chunks_exact(4));
+    for ((nw4, nc4), ((pw4, pc4), p4)) in outs.zip(ins) {
+        let p4 = four(p4);
+        inside = F4::and(inside, F4::and(F4::less_eq(lo, p4), F4::less_eq(p4, hi)));
+        nw4.copy_from_slice(&(four(pw4) + w4 * (p4 * p4)).0);
+        nc4.copy_from_slice(&(four(pc4) + c4 * p4).0);
+    }
+    let mut ok = !F4::any(F4::not(inside));
+    for l in whole..n {
+        ok &= FACTOR_RANGE.contains(&p[l]);
+        nw[l] = pw[l] + w * (p[l] * p[l]);
+        nc[l] = pc[l] + c * p[l];
+    }
+    ok
+}
+
 /// [`RankineKernel::update`] as a [`SimdKernel`].
 struct KernelUpdate<'a> {
     kernel: &'a mut RankineKernel,
@@ -230,8 +261,12 @@ impl RankineKernel {
             let n_anchors = block.len().div_ceil(POW_ANCHOR);
             exp_lanes_into(&mut anchors[..n_anchors], |c| -mu[c * POW_ANCHOR] * ln_rad);
             for (chunk, anchor) in block.chunks_mut(POW_ANCHOR).zip(anchors) {
-                for (pr, s) in chunk.iter_mut().zip(small) {
-                    *pr = anchor * s;
+                if chunk.len() == POW_ANCHOR {
+                    chunk.copy_from_slice(&(F8::splat(anchor) * Lanes(small)).0);
+                } else {
+                    for (pr, s) in chunk.iter_mut().zip(small) {
+                        *pr = anchor * s;
+                    }
                 }
             }
         }
@@ -293,20 +328,10 @@ impl RankineKernel {
             let lo = (k + 1) * n_mu;
             if rad > r_min && ok {
                 self.fill_pow_rad(rad.ln());
-                // A fold rather than a short-circuiting `all`: one vectorised pass.
-                let (lo_f, hi_f) = (*FACTOR_RANGE.start(), *FACTOR_RANGE.end());
-                ok = self.pow_rad.iter().fold(true, |ok, &x| ok & (x >= lo_f) & (x <= hi_f));
                 let (done_w, next_w) = self.sum_wp.split_at_mut(lo);
                 let (done_c, next_c) = self.sum_cp.split_at_mut(lo);
                 let (prev_w, prev_c) = (&done_w[lo - n_mu..], &done_c[lo - n_mu..]);
-                let (next_w, next_c) = (&mut next_w[..n_mu], &mut next_c[..n_mu]);
-                // Zipped slices of one length: no bounds check, the compiler vectorises.
-                for ((((nw, nc), &pw), &pc), &p) in
-                    next_w.iter_mut().zip(next_c.iter_mut()).zip(prev_w).zip(prev_c).zip(&self.pow_rad)
-                {
-                    *nw = pw + w * (p * p);
-                    *nc = pc + c * p;
-                }
+                ok = prefix_row(next_w, next_c, prev_w, prev_c, &self.pow_rad, w, c);
             } else {
                 self.sum_wp.copy_within(lo - n_mu..lo, lo);
                 self.sum_cp.copy_within(lo - n_mu..lo, lo);
