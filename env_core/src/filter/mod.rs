@@ -40,8 +40,10 @@
 //!   `h = (‖r‖/r_max)^(−μ) = ‖r‖^(−μ) · r_max^μ` factors into a per-measurement and a
 //!   precomputed table, and with the measurements sorted by radius the sums over them
 //!   become prefix sums: `O(n_r n_μ + N n_μ)` per update, a multiply-add or two per node
-//!   and no transcendental call (≈ 2 µs for 50³ and N = 5); a flow offers this kernel
-//!   through [`FlowModel::amplitude_kernel`]. Other amplitude models get `g` from
+//!   and no transcendental call (≈ 2 µs for 50³ and N = 5 when every row is updated; rows
+//!   far below the best value get their sums only when their band changes or the block is
+//!   folded — the same terms, grouped); a flow offers this kernel through
+//!   [`FlowModel::amplitude_kernel`]. Other amplitude models get `g` from
 //!   [`FlowModel::velocity`] at `Ω_a = 1`, `O(Π_{i≠a} nᵢ · N)` per update.
 //!
 //! Both paths keep their running sums in two levels (a block folded into a total every

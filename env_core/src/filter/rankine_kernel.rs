@@ -58,7 +58,6 @@ fn add_row(a: &mut [f64], b: &mut [f64], q: &[f64], sw: &[f64], sc: &[f64], ia: 
 /// whether every `p` lies inside [`FACTOR_RANGE`] (NaN: outside). Four nodes at a time in
 /// explicit lanes, as [`add_row`] (the zip form ran scalar: ~10 instructions a node).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn prefix_row(nw: &mut [f64], nc: &mut [f64], pw: &[f64], pc: &[f64], p: &[f64], w: f64, c: f64) -> bool {
     type F4 = Lanes<4>;
     let n = p.len();
