@@ -254,11 +254,12 @@ impl AmpCore {
     }
 
     /// Whether the state is the prior (no update since [`AmpCore::new`] or
-    /// [`AmpCore::clear`]): every accumulator 0, `L = 0` at every node, the posterior
-    /// uniform.
+    /// [`AmpCore::clear`]): every accumulator 0, `L = −½C` at every node, the posterior
+    /// uniform. Only on amplitude axes where `v²` is finite (else `½v²·0` is NaN at the
+    /// largest nodes, which the clamp sends to the floor: not uniform).
     #[inline(always)]
     pub(super) fn is_flat(&self) -> bool {
-        self.prior
+        self.prior && (self.v_abs_max * self.v_abs_max).is_finite()
     }
 
     /// [`AmpCore::sums`] of the nodes `lo..lo + out_a.len()` into `out_a`, `out_b`.
@@ -289,13 +290,17 @@ impl AmpCore {
     pub(super) fn raw_log_posterior_into(&self, v: &[f64], out: &mut [f64]) {
         let nv = v.len();
         let half_c = self.half_c();
-        let (mut a, mut b) = (vec![0.0; self.inner], vec![0.0; self.inner]);
+        // The accumulators of 32 inner nodes at a time (no allocation).
+        let (mut a, mut b) = ([0.0; 32], [0.0; 32]);
         for o in 0..self.outer {
-            self.fill_sums(o * self.inner, &mut a, &mut b);
-            for (iv, &vv) in v.iter().enumerate() {
-                let dst = &mut out[(o * nv + iv) * self.inner..(o * nv + iv + 1) * self.inner];
-                for ((d, &aj), &bj) in dst.iter_mut().zip(&a).zip(&b) {
-                    *d = amp_log(vv, aj, bj, half_c);
+            for i0 in (0..self.inner).step_by(32) {
+                let len = (self.inner - i0).min(32);
+                self.fill_sums(o * self.inner + i0, &mut a[..len], &mut b[..len]);
+                for (iv, &vv) in v.iter().enumerate() {
+                    let row = (o * nv + iv) * self.inner + i0;
+                    for ((d, &aj), &bj) in out[row..row + len].iter_mut().zip(&a).zip(&b) {
+                        *d = amp_log(vv, aj, bj, half_c);
+                    }
                 }
             }
         }

@@ -293,8 +293,9 @@ pub(super) struct Dormancy {
     /// One bound per chunk (`f64` bits, relaxed atomics: the filter stays `Sync`; any
     /// stored value is a valid bound of the current state).
     bounds: Vec<AtomicU64>,
-    /// MAP searches so far, and the chunks found asleep by the last one (when bounds are
-    /// computed, [`AmpCore::map_index`]; they never change which node is returned).
+    /// MAP searches so far (the one each fold makes to choose the kernel's frozen rows
+    /// included), and the chunks found asleep by the last one (when bounds are computed,
+    /// [`AmpCore::map_index`]; they never change which node is returned).
     calls: AtomicUsize,
     asleep: AtomicUsize,
     /// `Σ (|α̃ₓ|/σₓ² + |α̃ᵧ|/σᵧ²)` and `Σ max(1/σₓ², 1/σᵧ²)` over every measurement since

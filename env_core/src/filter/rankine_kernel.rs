@@ -137,7 +137,8 @@ struct Prepared {
 /// band `m` keeps its frozen rows from one update to the next, its sums are accumulated
 /// once (`O(n_μ)`) in [`Deferred`], and added to those rows (`O(rows · n_μ)`, the formula
 /// above with `S_m` replaced by its accumulation) only when the band's rows change (a
-/// vehicle crossed some `r_j`) or at the next fold ([`RankineKernel::flush`], at most
+/// vehicle crossed some `r_j`; a band that no longer exists — the fleet shrank — likewise),
+/// before a direct-form update, or at the next fold ([`RankineKernel::flush`], at most
 /// [`FOLD_UPDATES`](super::FOLD_UPDATES) updates later). The other rows are added to at
 /// every update. A reader sees `total + (block + pending)` ([`RankineKernel::pending`],
 /// [`RankineKernel::fill_sums`]), bit for bit the value the flush will store. Which rows
