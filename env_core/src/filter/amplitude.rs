@@ -407,13 +407,16 @@ impl AmpCore {
         let mut inner_sum = vec![s(0.0); groups];
         let mut weighted = s(0.0);
         let (half_c_l, max_l, floor) = (s(half_c), s(max), s(-708.0));
+        // The span's accumulators (`AmpCore::fill_sums`: what the kernel defers included).
+        let (mut row_a, mut row_b) = (vec![0.0; inner], vec![0.0; inner]);
         for o in 0..self.outer {
+            self.fill_sums(o * inner, &mut row_a, &mut row_b);
             let mut any = false;
             for (g, ((ag, bg), lg)) in a.iter_mut().zip(b.iter_mut()).zip(live.iter_mut()).enumerate() {
                 for k in 0..W {
                     let i = g * W + k;
                     let (aj, bj, on) = if i < inner {
-                        let (aj, bj) = self.sums(o * inner + i);
+                        let (aj, bj) = (row_a[i], row_b[i]);
                         (aj, bj, test.is_none_or(|t| !t.skips(aj, bj)))
                     } else {
                         (0.0, 0.0, false)
