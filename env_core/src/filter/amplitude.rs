@@ -291,10 +291,11 @@ impl AmpCore {
         let nv = v.len();
         let half_c = self.half_c();
         // The accumulators of 32 inner nodes at a time (no allocation).
-        let (mut a, mut b) = ([0.0; 32], [0.0; 32]);
+        const SPAN: usize = 32;
+        let (mut a, mut b) = ([0.0; SPAN], [0.0; SPAN]);
         for o in 0..self.outer {
-            for i0 in (0..self.inner).step_by(32) {
-                let len = (self.inner - i0).min(32);
+            for i0 in (0..self.inner).step_by(SPAN) {
+                let len = (self.inner - i0).min(SPAN);
                 self.fill_sums(o * self.inner + i0, &mut a[..len], &mut b[..len]);
                 for (iv, &vv) in v.iter().enumerate() {
                     let row = (o * nv + iv) * self.inner + i0;

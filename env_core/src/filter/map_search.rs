@@ -56,7 +56,7 @@ impl AmpCore {
     #[inline(always)]
     fn map_index_here(&self, v: &[f64]) -> usize {
         let c = self;
-        // The prior: every node ties (`L = 0`), the lowest flat index wins.
+        // The prior: every node ties (`L = −½C`), the lowest flat index wins.
         if c.is_flat() {
             return 0;
         }

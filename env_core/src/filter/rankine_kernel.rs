@@ -385,7 +385,10 @@ impl RankineKernel {
             let (sw, sc) = (&self.sum_wp[m * n_mu..(m + 1) * n_mu], &self.sum_cp[m * n_mu..(m + 1) * n_mu]);
             add_row(arow, brow, &self.pow_r[j * n_mu..(j + 1) * n_mu], sw, sc, ia, ib);
         }
-        for band in 0..d.range.len() {
+        // No frozen row (the first block after a reset, a broad posterior): no band holds or
+        // gets anything (a fold's flush emptied them when the rows were chosen).
+        let bands = if d.any_frozen { d.range.len() } else { 0 };
+        for band in 0..bands {
             let (old, new) = (d.range[band], d.next[band]);
             let span = band * n_mu..(band + 1) * n_mu;
             if new.0 == new.1 {
