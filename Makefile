@@ -17,7 +17,7 @@ NEXTEST := $(shell $(CARGO) nextest --version >/dev/null 2>&1 && echo yes)
 # mid-segment failure and panic tests.
 TEST_FEATURES := --features env_core/fault-injection,env_server/fault-injection
 
-.PHONY: bench-ab bench-remote bench-criterion fixtures bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
+.PHONY: debug-stack-test bench-ab bench-remote bench-criterion fixtures bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-15s %s\n", $$1, $$2}'
@@ -25,7 +25,7 @@ help: ## List the targets
 demo: develop ## The main job: the paper mission with the planner via Python; out/mission.png
 	$(VPY) examples/mission.py --out out/mission.png
 
-test: lint rust-test doc-test examples-smoke py-test ## Every test: fmt, clippy, Rust tests, doctests, examples, Python suite
+test: lint rust-test debug-stack-test doc-test examples-smoke py-test ## Every test: fmt, clippy, Rust tests, doctests, examples, Python suite
 	@echo "make test: all passed"
 
 lint: fmt-check clippy ## cargo fmt --check and clippy -D warnings
@@ -48,6 +48,9 @@ endif
 
 doc-test:
 	$(CARGO) test --locked --workspace $(PROFILE) --doc
+
+debug-stack-test: ## The stack-depth regression test in an unoptimised build (the other tests run optimised)
+	$(CARGO) test --locked -p env_core --test batch -- --exact stepping_fits_in_the_default_stack_of_a_spawned_thread
 
 examples-smoke: venv ## Run every example briefly and plot its output (into target/smoke)
 	mkdir -p target/smoke

@@ -86,7 +86,7 @@ pub struct Sample<T> {
 
 impl<T: Real> Sample<T> {
     /// `m ? self : other`, component by component.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn select(self, m: T::Mask, other: Self) -> Self {
         Self {
             vx: T::select(m, self.vx, other.vx),
@@ -313,7 +313,7 @@ impl RankineVortex {
     /// several ([`crate::lanes`]): `s = v_max / r_max` inside the core,
     /// `s = v_max (ρ / r_max)^(−μ) / ρ` outside, the profile as
     /// `exp(−μ (ln ρ − ln r_max))` ([`RankineLanes`]).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn scale<T: Real>(p: &RankineLanes<T>, x: T, y: T) -> T {
         let rad2 = x * x + y * y;
         let inside = T::less_eq(rad2, p.r_max2);
@@ -328,7 +328,7 @@ impl RankineVortex {
     /// several. Inside the core `J = (v_max / r_max) [[0, −1], [1, 0]]`; outside, with
     /// `a = v_max (ρ / r_max)^(−μ) / ρ` and `k = (μ + 1) / ρ²`,
     /// `J = a [[k x y, −1 + k y²], [1 − k x², −k x y]]`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn sample_lanes<T: Real>(p: &RankineLanes<T>, x: T, y: T) -> Sample<T> {
         let rad2 = x * x + y * y;
         let inside = T::less_eq(rad2, p.r_max2);
@@ -345,7 +345,7 @@ impl RankineVortex {
     /// profile itself when `a` and `b` have the same `r_max` and `μ` in every lane.
     /// Bit-identical to [`RankineVortex::sample_lanes`] and [`RankineVortex::scale`] called
     /// apart.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn pair_lanes<T: Real>(
         a: &RankineLanes<T>,
         b: &RankineLanes<T>,
@@ -367,7 +367,7 @@ impl RankineVortex {
         (sample, [-s * y, s * x])
     }
 
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn core_sample<T: Real>(p: &RankineLanes<T>, x: T, y: T) -> Sample<T> {
         let (a, zero) = (p.core, T::splat(0.0));
         Sample { vx: -a * y, vy: a * x, jxx: zero, jxy: -a, jyx: a, jyy: zero }
@@ -396,7 +396,7 @@ pub struct RankineLanes<T> {
 
 impl<T: Real> RankineLanes<T> {
     /// Prepares `p = (r_max, v_max, μ)`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn new(p: [T; 3]) -> Self {
         let [r_max, v_max, mu] = p;
         Self {
@@ -412,7 +412,7 @@ impl<T: Real> RankineLanes<T> {
 
 impl<const W: usize> RankineLanes<Lanes<W>> {
     /// The same parameters in every lane.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn splat(p: &RankineLanes<f64>) -> Self {
         let s = Lanes::<W>::splat;
         Self {
@@ -428,7 +428,7 @@ impl<const W: usize> RankineLanes<Lanes<W>> {
 
 impl RankineLanes<f64> {
     /// Prepares the first three entries of `omega`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn of(omega: &[f64]) -> Self {
         Self::new([omega[0], omega[1], omega[2]])
     }
@@ -444,22 +444,22 @@ struct OuterPoint<T> {
 }
 
 impl<T: Real> OuterPoint<T> {
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn new(rad2: T) -> Self {
         let ln_rad = T::splat(0.5) * ln(rad2);
         Self { inv_rad: exp(-ln_rad), ln_rad }
     }
     /// Eq. (8)'s profile `(ρ / r_max)^(−μ) = exp(−μ (ln ρ − ln r_max))`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn profile(&self, p: &RankineLanes<T>) -> T {
         exp(-(p.mu * (self.ln_rad - p.ln_r)))
     }
     /// `a = v_max · profile / ρ`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn scale(&self, p: &RankineLanes<T>, profile: T) -> T {
         p.v_max * profile * self.inv_rad
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn sample(&self, p: &RankineLanes<T>, profile: T, x: T, y: T) -> Sample<T> {
         let a = self.scale(p, profile);
         let k = p.mu1 * (self.inv_rad * self.inv_rad);

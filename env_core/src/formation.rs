@@ -245,7 +245,7 @@ impl FormationControl {
     /// ([`crate::lanes`]), with this controller's gain, law and informed flags and the given
     /// `ρ`, `ω₀` (per lane), the speeds `‖ṙ_k‖` and their inverses. No allocation.
     #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(crate) fn commands_lanes<T: Real>(
         &self,
         rho: T,
@@ -278,7 +278,7 @@ impl FormationControl {
     /// velocity `v`, speed `s`, the formation's `ρ`, `ω₀`, the mean centre and its informed
     /// flag.
     #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn command<T: Real>(
         &self,
         c: [T; 2],
@@ -305,7 +305,7 @@ impl FormationControl {
     /// vehicle `k` (lanes `≥ n` are ignored), `ρ`, `ω₀` this controller's. The mean centre
     /// is summed lane by lane in vehicle order, so every lane carries the bits of
     /// `commands_lanes` at one lane. Returns the commands and the centres.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(crate) fn commands_vehicle_lanes<const W: usize>(
         &self,
         n: usize,
@@ -348,7 +348,7 @@ pub fn circle_centre(r: Vec2, rdot: Vec2, omega0: f64) -> Vec2 {
 
 /// Eq. (26) in components, one lane or several ([`crate::lanes`]), with
 /// `scale = (1/s)(1/ω₀)`: `c = r + scale · (−ẏ, ẋ)`.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub(crate) fn centre_lanes<T: Real>(r: [T; 2], rdot: [T; 2], scale: T) -> [T; 2] {
     [r[0] + (-rdot[1]) * scale, r[1] + rdot[0] * scale]
 }

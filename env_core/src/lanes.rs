@@ -62,7 +62,7 @@ pub trait Real:
     /// (exact; other inputs give unspecified finite values).
     fn split_exponent(self) -> (Self, Self);
     /// `min(max(self, lo), hi)` for `lo ≤ hi` (NaN lanes give `hi`).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn clamp_to(self, lo: f64, hi: f64) -> Self {
         let x = Self::select(Self::less(self, Self::splat(lo)), Self::splat(lo), self);
         Self::select(Self::less_eq(x, Self::splat(hi)), x, Self::splat(hi))
@@ -73,66 +73,66 @@ pub trait Real:
 const ROUND_MAGIC: f64 = 6_755_399_441_055_744.0;
 
 /// Nearest integer-valued number (ties to even), for `|x| < 2⁵¹` (exact, any lane width).
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn round<T: Real>(x: T) -> T {
     (x + T::splat(ROUND_MAGIC)) - T::splat(ROUND_MAGIC)
 }
 
 impl Real for f64 {
     type Mask = bool;
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn splat(x: f64) -> Self {
         x
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn sqrt(self) -> Self {
         f64::sqrt(self)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn abs(self) -> Self {
         f64::abs(self)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn floor(self) -> Self {
         f64::floor(self)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn less(self, o: Self) -> bool {
         self < o
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn less_eq(self, o: Self) -> bool {
         self <= o
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn equal(self, o: Self) -> bool {
         self == o
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn and(a: bool, b: bool) -> bool {
         a & b
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn or(a: bool, b: bool) -> bool {
         a | b
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn not(a: bool) -> bool {
         !a
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn any(m: bool) -> bool {
         m
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn select(m: bool, a: Self, b: Self) -> Self {
         if m { a } else { b }
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn pow2i(k: Self) -> Self {
         f64::from_bits(pow2i_bits(k))
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn split_exponent(self) -> (Self, Self) {
         split_exponent_bits(self)
     }
@@ -140,14 +140,14 @@ impl Real for f64 {
 
 /// Bits of `2^k`: `k + 1023` read from the low bits of `k + 1023 + 1.5 · 2⁵²`, shifted
 /// into the exponent field.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn pow2i_bits(k: f64) -> u64 {
     (k + (1023.0 + ROUND_MAGIC)).to_bits() << 52
 }
 
 /// `(m, e)` of [`Real::split_exponent`] from the bits: mantissa with a zero exponent, and
 /// the biased exponent turned into a float by `2⁵²`-offset bits.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn split_exponent_bits(x: f64) -> (f64, f64) {
     const TWO52: u64 = 0x4330_0000_0000_0000;
     let bits = x.to_bits();
@@ -175,23 +175,23 @@ pub type F8 = Lanes<8>;
 
 impl<const W: usize> Lanes<W> {
     /// Lane `i` is `f(i)`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn from_fn(f: impl Fn(usize) -> f64) -> Self {
         Lanes(std::array::from_fn(f))
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn map(self, f: impl Fn(f64) -> f64) -> Self {
         Lanes(std::array::from_fn(|i| f(self.0[i])))
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn zip(self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
         Lanes(std::array::from_fn(|i| f(self.0[i], o.0[i])))
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn cmp(self, o: Self, f: impl Fn(f64, f64) -> bool) -> Mask<W> {
         Mask(std::array::from_fn(|i| if f(self.0[i], o.0[i]) { u64::MAX } else { 0 }))
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn from_bits_fn(f: impl Fn(usize) -> u64) -> Self {
         Lanes(std::array::from_fn(|i| f64::from_bits(f(i))))
     }
@@ -201,7 +201,7 @@ macro_rules! lanes_binop {
     ($tr:ident, $f:ident, $op:tt) => {
         impl<const W: usize> $tr for Lanes<W> {
             type Output = Self;
-            #[inline(always)]
+            #[cfg_attr(not(debug_assertions), inline(always))]
             fn $f(self, o: Self) -> Self {
                 self.zip(o, |a, b| a $op b)
             }
@@ -215,72 +215,72 @@ lanes_binop!(Div, div, /);
 
 impl<const W: usize> Neg for Lanes<W> {
     type Output = Self;
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn neg(self) -> Self {
         self.map(|a| -a)
     }
 }
 
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn mask_zip<const W: usize>(a: Mask<W>, b: Mask<W>, f: impl Fn(u64, u64) -> u64) -> Mask<W> {
     Mask(std::array::from_fn(|i| f(a.0[i], b.0[i])))
 }
 
 impl<const W: usize> Real for Lanes<W> {
     type Mask = Mask<W>;
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn splat(x: f64) -> Self {
         Lanes([x; W])
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn sqrt(self) -> Self {
         self.map(f64::sqrt)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn abs(self) -> Self {
         self.map(f64::abs)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn floor(self) -> Self {
         self.map(f64::floor)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn less(self, o: Self) -> Mask<W> {
         self.cmp(o, |a, b| a < b)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn less_eq(self, o: Self) -> Mask<W> {
         self.cmp(o, |a, b| a <= b)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn equal(self, o: Self) -> Mask<W> {
         self.cmp(o, |a, b| a == b)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn and(a: Mask<W>, b: Mask<W>) -> Mask<W> {
         mask_zip(a, b, |x, y| x & y)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn or(a: Mask<W>, b: Mask<W>) -> Mask<W> {
         mask_zip(a, b, |x, y| x | y)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn not(a: Mask<W>) -> Mask<W> {
         mask_zip(a, a, |x, _| !x)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn any(m: Mask<W>) -> bool {
         m.0.iter().fold(0, |acc, &x| acc | x) != 0
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn select(m: Mask<W>, a: Self, b: Self) -> Self {
         Self::from_bits_fn(|i| (a.0[i].to_bits() & m.0[i]) | (b.0[i].to_bits() & !m.0[i]))
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn pow2i(k: Self) -> Self {
         Self::from_bits_fn(|i| pow2i_bits(k.0[i]))
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn split_exponent(self) -> (Self, Self) {
         let parts: [(f64, f64); W] = std::array::from_fn(|i| split_exponent_bits(self.0[i]));
         (Lanes(std::array::from_fn(|i| parts[i].0)), Lanes(std::array::from_fn(|i| parts[i].1)))
@@ -298,7 +298,7 @@ const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
 /// bound by them), times `2^k` from the exponent bits. Arguments are clamped to
 /// `[−708, 709]` (results stay normal; the closed loop's are ≤ 0 and far above −708). At
 /// most 1 ulp from libm's `exp` (tests).
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn exp<T: Real>(x: T) -> T {
     /// `1/n!` for `n = 2, 3, …, 13`.
     const C: [f64; 12] = [
@@ -335,7 +335,7 @@ pub fn exp<T: Real>(x: T) -> T {
 /// fdlibm's degree-14 minimax `R`. Zero, negative, subnormal and non-finite inputs give
 /// unspecified values (the closed loop calls it with `‖r‖ / r_max > 1`). At most 1 ulp from
 /// libm's `ln` (tests).
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn ln<T: Real>(x: T) -> T {
     const LG1: f64 = 6.666_666_666_666_735_130e-01;
     const LG2: f64 = 3.999_999_999_940_941_908e-01;
@@ -363,7 +363,7 @@ pub fn ln<T: Real>(x: T) -> T {
 /// `(sin x, cos x)` (fdlibm `k_sin.c` / `k_cos.c` after a two-constant Cody–Waite
 /// reduction by `π/2`, quadrant chosen by selects). Accurate to 1 ulp for `|x| ≤ 10⁵`
 /// (tests); the closed loop calls it with headings in `[−π, π)` plus one RK4 stage.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn sin_cos<T: Real>(x: T) -> (T, T) {
     const PIO2_1: f64 = 1.570_796_326_734_125_614_17e+00;
     const PIO2_1T: f64 = 6.077_100_506_506_192_249_32e-11;
@@ -406,6 +406,12 @@ pub fn sin_cos<T: Real>(x: T) -> (T, T) {
 /// Implement [`SimdKernel::run`] with `#[inline(always)]` (and everything it calls): it is
 /// then compiled inside [`with_simd`]'s AVX2 function. (A closure cannot be forced inline,
 /// so it would stay compiled for the baseline target.)
+///
+/// The crate writes it `#[cfg_attr(not(debug_assertions), inline(always))]`: forced only in
+/// optimised builds. Unoptimised, every always-inlined lane operation kept stack slots of
+/// its own, and the kernels' frames grew past 1 MB — stepping an env overflowed the 2 MB
+/// stack of a spawned thread (a test thread, a pool worker). The operations are the same
+/// either way, so are the bits.
 pub trait SimdKernel {
     /// What the computation returns.
     type Output;
@@ -416,7 +422,7 @@ pub trait SimdKernel {
 /// Runs `kernel` compiled for AVX2 when the CPU has it (checked at every call, cheap), else
 /// as compiled for the baseline target. Both give the same bits (module docs); only the
 /// speed differs.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 #[allow(unsafe_code)]
 pub fn with_simd<K: SimdKernel>(kernel: K) -> K::Output {
     #[cfg(target_arch = "x86_64")]
@@ -512,7 +518,7 @@ mod tests {
         struct Mix<'a>(&'a [f64]);
         impl SimdKernel for Mix<'_> {
             type Output = Vec<u64>;
-            #[inline(always)]
+            #[cfg_attr(not(debug_assertions), inline(always))]
             fn run(self) -> Vec<u64> {
                 let mut out = Vec::with_capacity(self.0.len());
                 for c in self.0.chunks_exact(4) {

@@ -127,7 +127,7 @@ pub(crate) struct CourseRate<T> {
 /// [`course_rate_coefficients`] in components, one lane or several ([`crate::lanes`]):
 /// `s = ‖ṙ‖`, `(cos γ, sin γ) = ṙ / s`, `ḟ = J ṙ`, `gain = 1 − (f · (cos γ, sin γ)) / s`,
 /// `drift = (ḟ_y cos γ − ḟ_x sin γ) / s`, the divisions as products with `1/s`.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub(crate) fn course_rate_lanes<T: Real>(rdot: [T; 2], f: &Sample<T>) -> CourseRate<T> {
     let speed = (rdot[0] * rdot[0] + rdot[1] * rdot[1]).sqrt();
     let inv_speed = T::splat(1.0) / speed;
@@ -179,7 +179,7 @@ pub fn clip_estimated_flow(sample: &mut FlowSample, limit: f64) -> bool {
 
 /// [`clip_estimated_flow`] in components, one lane or several ([`crate::lanes`]): the
 /// factor `limit / ‖f‖` where `‖f‖² > limit²`, else 1 (an exact no-op).
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub(crate) fn clip_lanes<T: Real>(f: &mut Sample<T>, limit: f64) -> T::Mask {
     let speed2 = f.vx * f.vx + f.vy * f.vy;
     let clip = T::less(T::splat(limit * limit), speed2);

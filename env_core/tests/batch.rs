@@ -127,7 +127,10 @@ fn a_batch_of_cheap_steps_leaves_the_pool_and_still_equals_lone_envs() {
         }
     }
     let cost = batch.step_cost().expect("estimated after a step");
-    assert!(cost * (n as u32) < env_core::batch::PARALLEL_MIN_WORK, "{cost:?} per env step");
+    // Unoptimised, these steps cost ~100× more and rightly stay in the pool.
+    if !cfg!(debug_assertions) {
+        assert!(cost * (n as u32) < env_core::batch::PARALLEL_MIN_WORK, "{cost:?} per env step");
+    }
 }
 
 #[test]
@@ -162,4 +165,38 @@ fn mixed_vehicle_counts_are_rejected() {
 fn huge_thread_count_is_a_config_error_not_a_hang() {
     let err = Batch::uniform(EnvConfig::paper(), 1, usize::MAX, AutoReset::NextStep).unwrap_err();
     assert_eq!(err.field(), Some("threads"), "{err}");
+}
+
+/// Regression: in unoptimised builds the lane kernels' stack frames grew past 1 MB (every
+/// always-inlined lane operation kept slots of its own), and stepping an env overflowed the
+/// 2 MB stack of a spawned thread — a test thread, a pool worker. `make test` also runs
+/// this test unoptimised (`make debug-stack-test`), where it failed before the fix.
+#[test]
+fn stepping_fits_in_the_default_stack_of_a_spawned_thread() {
+    let mut cfg = EnvConfig::paper();
+    cfg.t_opt = cfg.dynamics.dt;
+    for axis in &mut cfg.filter.grid.axes {
+        axis.n = 6;
+    }
+    let run = move || {
+        let mut env = Env::new(cfg.clone()).unwrap();
+        let mut obs = vec![0.0; env.obs_dim()];
+        env.reset(Some(3), &mut obs).unwrap();
+        for t in 0..3 {
+            env.step(&action(0, t), &mut obs).unwrap();
+        }
+        // Two envs on two threads: the first call has no cost estimate, so it uses the pool.
+        let mut batch = Batch::uniform(cfg, 2, 2, AutoReset::NextStep).unwrap();
+        let (n, d) = (batch.len(), batch.obs_dim());
+        let mut obs = vec![0.0; n * d];
+        let (mut rew, mut term, mut trunc) = (vec![0.0; n], vec![false; n], vec![false; n]);
+        batch.reset(Some(3), &mut obs).unwrap();
+        for t in 0..3 {
+            let actions: Vec<f64> = (0..n).flat_map(|i| action(i, t)).collect();
+            batch.step(&actions, &mut obs, &mut rew, &mut term, &mut trunc).unwrap();
+        }
+        obs.iter().all(|x| x.is_finite())
+    };
+    let spawned = std::thread::Builder::new().stack_size(2 << 20).spawn(run).unwrap();
+    assert!(spawned.join().expect("the stepping thread ended normally"));
 }

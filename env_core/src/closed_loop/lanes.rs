@@ -83,7 +83,7 @@ struct MeasureVehicles<'a, F: FlowModel>(&'a mut ClosedLoop<F>, &'a mut [f64]);
 
 impl<F: FlowModel> SimdKernel for MeasureVehicles<'_, F> {
     type Output = ();
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn run(self) {
         let (l, out) = (self.0, self.1);
         let last = l.states.len() - 1;
@@ -108,7 +108,7 @@ type Field = ([V; 3], <V as Real>::Mask, <V as Real>::Mask);
 
 /// [`wrap_angle`] of every lane (the scalar function, lane by lane, only when some lane
 /// left `[−π, π)`: rare, and the same bits).
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn wrap_lanes<const W: usize>(th: Lanes<W>) -> Lanes<W> {
     use std::f64::consts::PI;
     let outside = Lanes::<W>::or(th.less(Lanes::splat(-PI)), Lanes::<W>::less_eq(Lanes::splat(PI), th));
@@ -116,7 +116,7 @@ fn wrap_lanes<const W: usize>(th: Lanes<W>) -> Lanes<W> {
 }
 
 /// An RK4 probe state `s + fh · k`.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn probe(s: [V; 3], k: &[V; 3], fh: f64) -> [V; 3] {
     let fh = V::splat(fh);
     [s[0] + fh * k[0], s[1] + fh * k[1], s[2] + fh * k[2]]
@@ -135,7 +135,7 @@ struct VehicleField<'a> {
 
 impl VehicleField<'_> {
     /// The vector field at `(x, y, θ)` per lane, `f` the true flow there when known.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn eval(&self, x: V, y: V, th: V, f: Option<[V; 2]>) -> Field {
         let (est, f) = match f {
             Some(f) => (RankineVortex::sample_lanes(&self.estimate, x, y), f),
@@ -158,7 +158,7 @@ impl VehicleField<'_> {
 
 impl<F: FlowModel> SimdKernel for StepVehicles<'_, F> {
     type Output = ();
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn run(self) {
         let l = self.0;
         let n = l.states.len();
@@ -277,7 +277,7 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
 
     /// [`ClosedLoop::measure_true_flow`] of every lane: eq. (22) into
     /// `out[lane][at..at + 2N]`, kept for the next step.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn measure_true_flow(&mut self, out: &mut [Vec<f64>], at: usize) {
         for k in 0..self.states.x.len() {
             let (x, y) = (self.states.x[k], self.states.y[k]);
@@ -293,7 +293,7 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
     }
 
     /// [`ClosedLoop::step`] of every lane.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn step(&mut self) {
         let h = self.dynamics.dt;
         let n = self.states.x.len();
@@ -337,7 +337,7 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
 
     /// The vector field at the states (or the probe) into `stages[stage]`, as
     /// `closed_loop_field`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn field(&mut self, stage: usize, at_probe: bool) {
         let n = self.states.x.len();
         let use_cache = !at_probe && self.cached;
@@ -394,7 +394,7 @@ struct Simulate<'a, 'b, const W: usize> {
 
 impl<const W: usize> SimdKernel for Simulate<'_, '_, W> {
     type Output = ();
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn run(mut self) {
         for t in 0..=self.steps {
             if t > 0 {

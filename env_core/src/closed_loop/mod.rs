@@ -125,7 +125,7 @@ impl<T: Real> FieldScratch<T> {
     }
 
     /// Keeps vehicle `k`'s position, true flow and steps 1-2 ([`vehicle_terms`]).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(crate) fn record(&mut self, k: usize, pos: [T; 2], truth: [T; 2], t: &VehicleTerms<T>) {
         self.pos[k] = pos;
         self.truth[k] = truth;
@@ -138,14 +138,14 @@ impl<T: Real> FieldScratch<T> {
     }
 
     /// Step 3: every vehicle's course-rate command, formation `(ρ, ω₀)` per lane.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(crate) fn command(&mut self, control: &FormationControl, rho: T, omega0: T) {
         let Self { pos, vel, speed, inv_speed, centres, commands, .. } = self;
         control.commands_lanes(rho, omega0, pos, vel, speed, inv_speed, centres, commands);
     }
 
     /// Steps 4-5 of vehicle `k`: `(ẋ, ẏ, θ̇)` and whether the turn rate saturated.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(crate) fn derivative(&self, k: usize, limit: f64) -> ([T; 3], T::Mask) {
         let (u, saturated) = turn_rate(self.commands[k], self.gains[k], self.drifts[k], limit);
         let [dx, dy] = derivative_xy(self.heading[k], self.truth[k]);
@@ -547,7 +547,7 @@ pub(crate) struct VehicleTerms<T: Real> {
 
 /// Steps 1-2 of the module docs and eq. (16)'s coefficients for one vehicle of heading
 /// `theta` in the estimated flow `est` (clipped below `max_flow`), one lane or several.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub(crate) fn vehicle_terms<T: Real>(theta: T, mut est: Sample<T>, max_flow: f64) -> VehicleTerms<T> {
     let clipped = clip_lanes(&mut est, max_flow);
     let (s, c) = sin_cos(theta);
@@ -558,7 +558,7 @@ pub(crate) fn vehicle_terms<T: Real>(theta: T, mut est: Sample<T>, max_flow: f64
 
 /// Step 4: the turn rate `u = (v − drift) / gain` for the course-rate command `v`,
 /// saturated at `±limit`; and whether it was.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub(crate) fn turn_rate<T: Real>(v: T, gain: T, drift: T, limit: f64) -> (T, T::Mask) {
     let u = (v - drift) / gain;
     let saturated = T::less(T::splat(limit), u.abs());
@@ -567,13 +567,13 @@ pub(crate) fn turn_rate<T: Real>(v: T, gain: T, drift: T, limit: f64) -> (T, T::
 }
 
 /// Step 5, position part: `(cos θ + f_x, sin θ + f_y)` with the true flow `f`.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub(crate) fn derivative_xy<T: Real>(heading: [T; 2], f: [T; 2]) -> [T; 2] {
     [heading[0] + f[0], heading[1] + f[1]]
 }
 
 /// RK4's update of one coordinate: `s + h/6 (k₁ + 2k₂ + 2k₃ + k₄)`.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub(crate) fn rk4_combine<T: Real>(s: T, h: f64, k1: T, k2: T, k3: T, k4: T) -> T {
     let two = T::splat(2.0);
     s + T::splat(h / 6.0) * (k1 + two * k2 + two * k3 + k4)

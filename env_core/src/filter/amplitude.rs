@@ -28,14 +28,14 @@ use crate::lanes::{Lanes, Mask, Real, SimdKernel, exp, with_simd};
 /// `−½ v² A + v B − ½ C`, the same sum of log-likelihoods as the generic path. The single
 /// formula used for the materialised log posterior and the MAP search alike, so both agree
 /// bit for bit.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub(super) fn amp_log(v: f64, a: f64, b: f64, half_c: f64) -> f64 {
     clamp_log(v * b - 0.5 * (v * v) * a - half_c)
 }
 
 /// [`amp_log`] lane by lane: the same operations in the same order, and the clamp by
 /// selects (NaN to the floor), so every lane carries [`amp_log`]'s bits.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub(super) fn amp_log_lanes<T: Real>(v: T, a: T, b: T, half_c: T) -> T {
     let x = v * b - T::splat(0.5) * (v * v) * a - half_c;
     let x = T::select(T::less_eq(T::splat(LOG_FLOOR), x), x, T::splat(LOG_FLOOR));
@@ -231,7 +231,7 @@ impl AmpCore {
     /// The accumulators `(A, B)` of node `j` of the grid of `Ω'`: `total + block`, plus what
     /// the kernel holds deferred for the node ([`RankineKernel::pending`]) — the value every
     /// reader uses.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(super) fn sums(&self, j: usize) -> (f64, f64) {
         let (at, ab, bt, bb) = (self.a.total[j], self.a.block[j], self.b.total[j], self.b.block[j]);
         match &self.kernel {
@@ -245,7 +245,7 @@ impl AmpCore {
 
     /// Whether the kernel holds deferred sums for some row of chunk `chunk` of the MAP
     /// search ([`SKIP_CHUNK`](super::map_search::SKIP_CHUNK) rows of `Ω'`).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(super) fn chunk_deferred(&self, chunk: usize) -> bool {
         match &self.kernel {
             Kernel::Rankine(k) => k.chunk_pending(chunk),
@@ -257,13 +257,13 @@ impl AmpCore {
     /// [`AmpCore::clear`]): every accumulator 0, `L = −½C` at every node, the posterior
     /// uniform. Only on amplitude axes where `v²` is finite (else `½v²·0` is NaN at the
     /// largest nodes, which the clamp sends to the floor: not uniform).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(super) fn is_flat(&self) -> bool {
         self.prior && (self.v_abs_max * self.v_abs_max).is_finite()
     }
 
     /// [`AmpCore::sums`] of the nodes `lo..lo + out_a.len()` into `out_a`, `out_b`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(super) fn fill_sums(&self, lo: usize, out_a: &mut [f64], out_b: &mut [f64]) {
         match &self.kernel {
             Kernel::Rankine(k) => k.fill_sums(&self.a, &self.b, lo, out_a, out_b),
@@ -338,14 +338,14 @@ struct MassPass<'a> {
 
 impl SimdKernel for MassPass<'_> {
     type Output = MassSums;
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn run(self) -> MassSums {
         self.core.mass_sums_here(self.v, self.max)
     }
 }
 
 /// The lanes of `x` added in lane order.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn lane_sum<const W: usize>(x: Lanes<W>) -> f64 {
     x.0.iter().fold(0.0, |s, &e| s + e)
 }
@@ -385,7 +385,7 @@ impl AmpCore {
     }
 
     /// [`AmpCore::mass_sums`], compiled inside [`MassPass`]'s kernel.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn mass_sums_here(&self, v: &[f64], max: f64) -> MassSums {
         const W: usize = MASS_LANES;
         let s = MassLanes::splat;

@@ -53,7 +53,7 @@ impl AmpCore {
     }
 
     /// [`AmpCore::map_index`], compiled inside [`MapSearch`]'s kernel.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn map_index_here(&self, v: &[f64]) -> usize {
         let c = self;
         // The prior: every node ties (`L = −½C`), the lowest flat index wins.
@@ -156,7 +156,7 @@ impl AmpCore {
 /// Row `j`'s argmax as (flat index over the full grid, value), from its accumulators `a`,
 /// `b` ([`AmpCore::sums`]: the same sums as the full grid, so the values match it bit for
 /// bit). (A function, not a closure, so that it is compiled inside the AVX2 kernel.)
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn row_argmax(c: &AmpCore, rows: &RowSearch<'_>, j: usize, a: f64, b: f64, half_c: f64) -> (usize, f64) {
     let (inner, nv) = (c.inner, rows.v.len());
     let (iv, l) = rows.argmax(a, b, half_c);
@@ -172,7 +172,7 @@ struct MapSearch<'a> {
 
 impl SimdKernel for MapSearch<'_> {
     type Output = usize;
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn run(self) -> usize {
         self.core.map_index_here(self.v)
     }
@@ -216,7 +216,7 @@ impl SkipTest {
     }
 
     /// Whether the row with accumulators `a`, `b` cannot reach or tie `t` (branch-free).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(super) fn skips(&self, a: f64, b: f64) -> bool {
         let rhs = a * (self.t0 - (self.kb * b.abs() + self.ka * a));
         (b * b < rhs) & (a > 0.0)
@@ -226,7 +226,7 @@ impl SkipTest {
     /// use) is not skipped ([`SkipTest::skips`]): a fixed trip count the compiler
     /// vectorises, the bits past `len` cleared. (A method, not a closure, so that it is
     /// compiled inside the AVX2 kernel.)
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn live_rows(&self, sums: &ChunkSums<'_>, len: usize) -> u32 {
         let mut live = 0;
         for i in 0..SKIP_CHUNK {
@@ -247,13 +247,13 @@ struct ChunkSums<'a> {
 
 impl ChunkSums<'_> {
     /// `(A, B)` of row `i` of the chunk.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn get(&self, i: usize) -> (f64, f64) {
         (self.at[i] + self.ab[i], self.bt[i] + self.bb[i])
     }
 
     /// The largest [`row_bound`] of the chunk (a fixed trip count the compiler vectorises).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn bound(&self, vm: f64) -> f64 {
         let mut m = f64::NEG_INFINITY;
         for i in 0..SKIP_CHUNK {
@@ -265,7 +265,7 @@ impl ChunkSums<'_> {
 }
 
 /// `x[lo..lo + SKIP_CHUNK]` as an array.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn chunk_at(x: &[f64], lo: usize) -> &[f64; SKIP_CHUNK] {
     x[lo..lo + SKIP_CHUNK].try_into().expect("a whole chunk")
 }
@@ -375,7 +375,7 @@ impl Dormancy {
 
 /// Upper bound of a row's peak `B²/2A` with margins for every rounding of its computed
 /// values (`+∞` when `A ≤ 0`, a sum is not finite, or the peak overflows).
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn row_bound(a: f64, b: f64, vm: f64) -> f64 {
     let p = (b * b) / (a + a);
     let u = p * (1.0 + 1e-12) + 1e-12 * (vm * b.abs() + 0.5 * (vm * vm) * a);
@@ -405,7 +405,7 @@ impl<'a> RowSearch<'a> {
     }
 
     /// `amp_log` over `v[lo..hi]`: the first index of the largest value, and the value.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(super) fn scan(&self, lo: usize, hi: usize, a: f64, b: f64, half_c: f64) -> (usize, f64) {
         let mut best = lo;
         let mut best_l = amp_log(self.v[lo], a, b, half_c);
@@ -428,7 +428,7 @@ impl<'a> RowSearch<'a> {
     /// five nodes around `n` can hold the computed maximum, and scanning them gives the
     /// same index as scanning the row; otherwise (tiny `a`, huge values, non-finite sums,
     /// a short or degenerate axis) the whole row is scanned.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(super) fn argmax(&self, a: f64, b: f64, half_c: f64) -> (usize, f64) {
         let n = self.v.len();
         if !(self.window_ok && a > 0.0 && a.is_finite() && b.is_finite() && half_c.is_finite()) {

@@ -102,7 +102,7 @@ pub const LOG_CEIL: f64 = 1e300;
 
 /// `x` clamped to `[LOG_FLOOR, LOG_CEIL]`, NaN to the floor: every log posterior entry of
 /// both paths passes through it.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 #[allow(clippy::manual_clamp)] // `f64::clamp` keeps NaN; this must map it to the floor
 fn clamp_log(x: f64) -> f64 {
     // `f64::max` returns the other operand for NaN, so NaN also maps to the floor.
@@ -111,7 +111,7 @@ fn clamp_log(x: f64) -> f64 {
 
 /// `exp(d)` for `d ≤ 0`, skipping the call where it is exactly 0 (`d < −746`; most of a
 /// sharp posterior) or exactly 1 (`d = 0`), bit-identical to `f64::exp` otherwise.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn exp_rel(d: f64) -> f64 {
     // `d == 0` (the MAP node; every node of a flat posterior, e.g. the prior at reset):
     // exp(0) = 1 exactly, without the call.
@@ -160,7 +160,7 @@ impl TwoLevel {
     }
 
     /// The running sum of node `j`, `total + block`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn get(&self, j: usize) -> f64 {
         self.total[j] + self.block[j]
     }

@@ -17,7 +17,7 @@ const FACTOR_RANGE: std::ops::RangeInclusive<f64> = 1e-100..=1e100;
 const POW_ANCHOR: usize = 8;
 
 /// `dst[i] = exp(arg(i))` by [`exp`] eight lanes at a time.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn exp_lanes_into(dst: &mut [f64], arg: impl Fn(usize) -> f64) {
     for (c, chunk) in dst.chunks_mut(8).enumerate() {
         let x = F8::from_fn(|k| if k < chunk.len() { arg(c * 8 + k) } else { 0.0 });
@@ -30,7 +30,7 @@ fn exp_lanes_into(dst: &mut [f64], arg: impl Fn(usize) -> f64) {
 /// and stores). Four nodes at a time in explicit lanes: written as a zip of the five slices,
 /// the compiler guarded the vector loop with a runtime overlap test of the two output rows
 /// (~100 instructions per row, a third of the row's cost on a 50-node axis).
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn add_row(a: &mut [f64], b: &mut [f64], q: &[f64], sw: &[f64], sc: &[f64], ia: f64, ib: f64) {
     type F4 = Lanes<4>;
     let n = a.len();
@@ -57,7 +57,7 @@ fn add_row(a: &mut [f64], b: &mut [f64], q: &[f64], sw: &[f64], sc: &[f64], ia: 
 /// One row of the prefix sums: `nw = pw + w (p p)`, `nc = pc + c p` node by node, and
 /// whether every `p` lies inside [`FACTOR_RANGE`] (NaN: outside). Four nodes at a time in
 /// explicit lanes, as [`add_row`] (the zip form ran scalar: ~10 instructions a node).
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn prefix_row(nw: &mut [f64], nc: &mut [f64], pw: &[f64], pc: &[f64], p: &[f64], w: f64, c: f64) -> bool {
     type F4 = Lanes<4>;
     let n = p.len();
@@ -97,7 +97,7 @@ struct KernelUpdate<'a> {
 
 impl SimdKernel for KernelUpdate<'_> {
     type Output = bool;
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn run(self) -> bool {
         self.kernel.update_here(self.a, self.b, self.ivx, self.ivy, self.positions, self.measurements)
     }
@@ -244,7 +244,7 @@ impl RankineKernel {
     /// exponentials are [`lanes::exp`](crate::lanes::exp) eight at a time (within 1 ulp
     /// of libm's; arguments outside `[−708, 709]` give factors outside [`FACTOR_RANGE`],
     /// which the caller detects).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn fill_pow_rad(&mut self, ln_rad: f64) {
         let n = self.mu.len();
         if n < 2 * POW_ANCHOR {
@@ -287,7 +287,7 @@ impl RankineKernel {
         with_simd(KernelUpdate { kernel: self, a, b, ivx, ivy, positions, measurements })
     }
 
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn update_here(
         &mut self,
         a: &mut [f64],
@@ -432,7 +432,7 @@ impl RankineKernel {
     /// (band 0, every measurement inside the core: the second terms only), the values
     /// [`RankineKernel::pending`] reads. The band's rows keep their [`Deferred::row`]: the
     /// caller assigns them.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn flush_band(
         pow_r: &[f64],
         inv_r: &[f64],
@@ -491,7 +491,7 @@ impl RankineKernel {
     }
 
     /// Whether some row of chunk `chunk` of the MAP search has sums pending.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(super) fn chunk_pending(&self, chunk: usize) -> bool {
         let d = &self.deferred;
         d.any_frozen && {
@@ -502,7 +502,7 @@ impl RankineKernel {
 
     /// The pending `(ΔA, ΔB)` of node `j` (row-major over `(r_max, μ)`), the very values a
     /// flush adds to its block sums; `None` when nothing is pending for its row.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(super) fn pending(&self, j: usize) -> Option<(f64, f64)> {
         let n_mu = self.mu.len();
         let (r, l) = (j / n_mu, j % n_mu);
@@ -522,7 +522,7 @@ impl RankineKernel {
     /// The complete sums `A = total + (block + pending)`, `B` likewise, of the nodes
     /// `lo..lo + out_a.len()` (row-major over `(r_max, μ)`) into `out_a`, `out_b`: the bits of
     /// [`TwoLevel::get`](super::TwoLevel) after a flush, one row segment at a time.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub(super) fn fill_sums(
         &self,
         a: &super::TwoLevel,
