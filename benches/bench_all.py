@@ -67,6 +67,21 @@ def bench_env(overrides: dict[str, Any], steps: int, repeats: int) -> dict[str, 
     return json.loads(run(cmd, capture_output=True).stdout)
 
 
+def shown(path: Path) -> str:
+    """``path`` relative to the checkout where it lies inside it, else as given."""
+    try:
+        return str(path.resolve().relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
+def probe() -> dict[str, Any]:
+    """The host's state (``examples/host_probe.rs``): one thread's and two threads' time of a
+    throughput-bound loop, and their speed-up, over six alternating rounds."""
+    exe = ROOT / "target" / "release" / "examples" / "host_probe"
+    return json.loads(run([str(exe), "--rounds", "6", "--iters", "10000000"], capture_output=True).stdout)
+
+
 def grid(n: int) -> dict[str, Any]:
     return {"filter": {"grid": {"axes": [{"lower": 2, "upper": 100, "n": n}, {"lower": 0.02, "upper": 1, "n": n},
                                          {"lower": 0.02, "upper": 1, "n": n}]}}}  # fmt: skip
@@ -82,6 +97,8 @@ def main() -> int:
     OUT.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYO3_PYTHON=os.environ.get("PYO3_PYTHON", PY))
     quick = ["--warm-up-time", "1", "--measurement-time", "3"] if args.quick else []
+    run(["cargo", "build", "--release", "--locked", "-q", "-p", "env_core", "--example", "host_probe"], env=env)
+    probe0 = probe()
 
     # 1. criterion: the Rust kernels.
     run(["cargo", "bench", "--locked", "-p", "env_core", "--bench", "env", "--", "--noplot", *quick,
@@ -108,14 +125,18 @@ def main() -> int:
 
     # 3. Python through Gymnasium, make_vec.
     pyj = ROOT / "target" / "bench_all" / "python.json"
-    py_args = ["--rounds", "2", "--vec-rounds", "1", "--scale", "0.5"] if args.quick else ["--rounds", "3"]
+    py_args = ["--rounds", "2", "--vec-rounds", "1", "--scale", "0.5", "--pairs", "4"] if args.quick else ["--rounds", "3"]
     run([PY, "examples/bench_python.py", "--json", str(pyj), *py_args], env=env, stdout=sys.stderr)
     pyd = json.loads(pyj.read_text())
     gym_paper_s = pyd["one_env"]["paper"]["gym"]["py_us"] * 1e-6
     overhead_us = pyd["one_env"]["cheap"]["gym"]["overhead_us"]
     vp = pyd["vector"]["paper"]
-    vec_rust = vp["1"]["rust_us"] / vp["4"]["rust_us"]
-    vec_py = vp["1"]["py_us"] / vp["4"]["py_us"]
+    # The paired figure (bench_python section 3): Batch(4) and Batch(1), make_vec(4) and
+    # make_vec(1), timed in alternation; the median of the per-pair ratios.
+    pr = pyd["paired"]
+    vec_rust_mmm = pr["rust"]["speedup_min_median_max"]
+    vec_py_mmm = pr["py"]["speedup_min_median_max"]
+    vec_rust, vec_py = vec_rust_mmm[1], vec_py_mmm[1]
 
     # 4. Cost growth: decisions/s against the grid size and N.
     reps = 2 if args.quick else 3
@@ -123,6 +144,7 @@ def main() -> int:
     by_n = {n: bench_env({"n_vehicles": n}, 8, reps) for n in (1, 5, 20)}
 
     busy1, load1 = cpu_busy(), loadavg()
+    probe1 = probe()
     res: dict[str, Any] = {}
 
     def case(name: str, rust: list[float], numpy_s: float | None, target: float, kind: str) -> None:
@@ -144,8 +166,14 @@ def main() -> int:
     case("env_step_paper_gymnasium_make", [gym_paper_s], None, T_STEP_MS * 1e-3, "max_s")
     case("segment_50s_vs_numpy_two_accumulator", seg_s, np_acc, T_SEG_ACC, "min_ratio")
     case("segment_50s_vs_numpy_brute_force", seg_s, np_brute, T_SEG_BRUTE, "min_ratio")
-    res["vector_4_envs_2_cores_speedup"] = {"rust_s": vp["4"]["rust_us"] * 1e-6, "numpy_s": None,
+    res["vector_4_envs_2_cores_speedup"] = {"rust_s": pr["rust"]["us_per_step"][1] * 1e-6, "numpy_s": None,
                                             "ratio": vec_rust, "ratio_gymnasium_make_vec": vec_py,
+                                            "ratio_min_median_max": vec_rust_mmm,
+                                            "ratio_gymnasium_make_vec_min_median_max": vec_py_mmm,
+                                            "ratio_of_fastest_blocks": pr["rust"]["speedup_of_minima"],
+                                            "ratio_gymnasium_make_vec_of_fastest_blocks": pr["py"]["speedup_of_minima"],
+                                            "unpaired_ratio": vp["1"]["rust_us"] / vp["4"]["rust_us"],
+                                            "unpaired_ratio_gymnasium_make_vec": vp["1"]["py_us"] / vp["4"]["py_us"],
                                             "target": T_VEC, "met_at_median": min(vec_rust, vec_py) >= T_VEC}  # fmt: skip
     res["python_overhead_per_step"] = {"rust_s": overhead_us * 1e-6, "numpy_s": None, "ratio": None,
                                        "target": T_OVERHEAD_US * 1e-6, "met_at_median": overhead_us <= T_OVERHEAD_US}  # fmt: skip
@@ -153,7 +181,8 @@ def main() -> int:
     res["decisions_per_s_by_n"] = {str(n): d["steps_per_s"] for n, d in by_n.items()}
     res["machine"] = {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
                       "python": platform.python_version(), "busy_before_after": [busy0, busy1],
-                      "load_before_after": [load0, load1], "seconds": time.perf_counter() - t0}  # fmt: skip
+                      "load_before_after": [load0, load1], "seconds": time.perf_counter() - t0,
+                      "host_probe_before_after": [probe0, probe1]}  # fmt: skip
     args.out.write_text(json.dumps(res, indent=2) + "\n")
 
     def f3(xs: list[float] | None, unit: float, fmt: str) -> str:
@@ -172,8 +201,10 @@ def main() -> int:
         print(f"| {name} | {f3(r['rust_s_min_median_max'], unit, '.2f')} {u} | {npy} "
               f"| {f3(r['ratio_min_median_max'], 1, '.1f')} | {tgt} | {yes(r['met_at_median'])} |")  # fmt: skip
     v = res["vector_4_envs_2_cores_speedup"]
-    print(f"| vector_4_envs_2_cores_speedup | Batch {v['ratio']:.2f}×, make_vec {v['ratio_gymnasium_make_vec']:.2f}× "
-          f"| – | – | ≥ {T_VEC}× | {yes(v['met_at_median'])} |")  # fmt: skip
+    print(f"| vector_4_envs_2_cores_speedup (paired) | – | – | Batch {f3(v['ratio_min_median_max'], 1, '.2f')}, "
+          f"make_vec {f3(v['ratio_gymnasium_make_vec_min_median_max'], 1, '.2f')} (fastest blocks: "
+          f"{v['ratio_of_fastest_blocks']:.2f}, {v['ratio_gymnasium_make_vec_of_fastest_blocks']:.2f}) "
+          f"| ≥ {T_VEC}× | {yes(v['met_at_median'])} |")  # fmt: skip
     print(f"| python_overhead_per_step (cheap config) | {overhead_us:.1f} µs | – | – | ≤ {T_OVERHEAD_US} µs "
           f"| {yes(res['python_overhead_per_step']['met_at_median'])} |")  # fmt: skip
     print()
@@ -186,9 +217,16 @@ def main() -> int:
     print("| decisions/s | " + " | ".join(f"{x:.0f}" for x in res["decisions_per_s_by_n"].values()) + " |")
     print()
     m = res["machine"]
+    for when, p in (("before", probe0), ("after", probe1)):
+        one, two, sp = (p[k] for k in ("one_thread_ms_min_median_max", "two_threads_ms_min_median_max",
+                                        "speedup_min_median_max"))  # fmt: skip
+        print(f"Host probe {when} (`examples/host_probe.rs`, a throughput-bound loop): one thread "
+              f"{f3(one, 1, '.0f')} ms, two threads {f3(two, 1, '.0f')} ms, speed-up {f3(sp, 1, '.2f')}× "
+              f"(2× on dedicated cores).")  # fmt: skip
+    print()
     print(f"Machine: {m['cpus']} CPUs ({m['processor']}), Python {m['python']}; CPU busy before / after "
           f"{100 * busy0:.0f} % / {100 * busy1:.0f} %, load average {load0} / {load1}; {m['seconds']:.0f} s. "
-          f"`make bench` (= `.venv/bin/python benches/bench_all.py`); figures in {args.out.relative_to(ROOT)}.")  # fmt: skip
+          f"`make bench` (= `.venv/bin/python benches/bench_all.py`); figures in {shown(args.out)}.")  # fmt: skip
     return 0
 
 

@@ -18,6 +18,11 @@
 //!   reset inside a timed call (0 unless the envs of a batch end at different calls).
 //! * `us_per_step` and `steps_per_s` are the median over `--repeats` (default 1); a batch
 //!   counts env steps, so `steps_per_s` is its throughput.
+//! * `--pair K0` (with `--batch K`): the speed-up of the batch over a batch of `K0` envs,
+//!   robust to a noisy host. Both batches are built and warmed up, then timed in
+//!   alternation, repeat by repeat (the side going first alternates), so that each pair of
+//!   repeats shares the host's state; `pair.speedup_repeats[i]` is the `K0` batch's µs per
+//!   env step of pair `i` over the main batch's, reported as min–median–max.
 
 use clap::Parser;
 use env_core::batch::{AutoReset, Batch};
@@ -53,6 +58,9 @@ struct Args {
     /// Threads of the batch's pool (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// With `--batch K`: also a batch of `K0` envs, timed in alternation with it (0: none).
+    #[arg(long, default_value_t = 0)]
+    pair: usize,
     /// Seed (a batch seeds env `i` with `seed + i`).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -157,13 +165,40 @@ fn run_batch(batch: &mut Batch, bufs: &mut BatchBufs, steps: usize) -> Result<Re
     Ok((done, elapsed, resets))
 }
 
+/// µs per env step of each repeat.
+fn per_step_us(repeats: &[Repeat]) -> Vec<f64> {
+    repeats.iter().map(|(s, t, _)| t.as_secs_f64() * 1e6 / *s as f64).collect()
+}
+
+/// A batch of `n` envs of `cfg`, reset with `--seed` and stepped `--warmup` steps per env.
+fn warm_batch(cfg: &EnvConfig, args: &Args, n: usize) -> Result<(Batch, BatchBufs), String> {
+    let mut batch =
+        Batch::uniform(cfg.clone(), n, args.threads, AutoReset::NextStep).map_err(|e| e.to_string())?;
+    let mut bufs = BatchBufs {
+        actions: (0..n).flat_map(|_| args.action).collect(),
+        obs: vec![0.0; n * batch.obs_dim()],
+        rewards: vec![0.0; n],
+        terminated: vec![false; n],
+        truncated: vec![false; n],
+    };
+    batch.reset(Some(args.seed), &mut bufs.obs).map_err(|e| e.to_string())?;
+    if args.warmup > 0 {
+        run_batch(&mut batch, &mut bufs, args.warmup * n)?;
+    }
+    Ok((batch, bufs))
+}
+
 fn run(args: &Args) -> Result<Value, String> {
     let base = EnvConfig::named(&args.scenario).map_err(|e| e.to_string())?;
     let cfg = with_overrides(&base, &args.overrides).map_err(|e| e.to_string())?;
+    if args.pair > 0 && args.batch == 0 {
+        return Err("--pair K0 compares two batches: give --batch K as well".into());
+    }
     let decisions = cfg.decisions();
     let dt_steps = cfg.steps_per_decision();
     let cells: usize = cfg.filter.grid.axes.iter().map(|a| a.n).product();
     let mut repeats: Vec<Repeat> = Vec::with_capacity(args.repeats);
+    let mut pair: Vec<Repeat> = Vec::new();
     let threads;
     if args.batch == 0 {
         threads = 1;
@@ -177,28 +212,45 @@ fn run(args: &Args) -> Result<Value, String> {
             repeats.push(run_env(&mut env, &mut obs, &args.action, args.steps)?);
         }
     } else {
-        let n = args.batch;
-        let mut batch =
-            Batch::uniform(cfg, n, args.threads, AutoReset::NextStep).map_err(|e| e.to_string())?;
+        let (mut batch, mut bufs) = warm_batch(&cfg, args, args.batch)?;
         threads = batch.threads();
-        let mut bufs = BatchBufs {
-            actions: (0..n).flat_map(|_| args.action).collect(),
-            obs: vec![0.0; n * batch.obs_dim()],
-            rewards: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
+        let mut other = match args.pair {
+            0 => None,
+            k0 => Some(warm_batch(&cfg, args, k0)?),
         };
-        batch.reset(Some(args.seed), &mut bufs.obs).map_err(|e| e.to_string())?;
-        if args.warmup > 0 {
-            run_batch(&mut batch, &mut bufs, args.warmup * n)?;
-        }
-        for _ in 0..args.repeats {
-            repeats.push(run_batch(&mut batch, &mut bufs, args.steps)?);
+        for r in 0..args.repeats {
+            match &mut other {
+                None => repeats.push(run_batch(&mut batch, &mut bufs, args.steps)?),
+                Some((b0, bufs0)) => {
+                    // The side going first alternates, so neither always follows the other.
+                    if r % 2 == 1 {
+                        pair.push(run_batch(b0, bufs0, args.steps)?);
+                    }
+                    repeats.push(run_batch(&mut batch, &mut bufs, args.steps)?);
+                    if r % 2 == 0 {
+                        pair.push(run_batch(b0, bufs0, args.steps)?);
+                    }
+                }
+            }
         }
     }
-    let us: Vec<f64> = repeats.iter().map(|(s, t, _)| t.as_secs_f64() * 1e6 / *s as f64).collect();
+    let us = per_step_us(&repeats);
     let us_per_step = median(&us);
     let k = args.batch.max(1);
+    let pair = (!pair.is_empty()).then(|| {
+        let us0 = per_step_us(&pair);
+        let speedup: Vec<f64> = us0.iter().zip(&us).map(|(a, b)| a / b).collect();
+        let lo = speedup.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = speedup.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        json!({
+            "batch": args.pair,
+            "us_per_step": median(&us0),
+            "us_per_step_repeats": us0,
+            "resets_in_timing": pair.iter().map(|r| r.2).sum::<usize>(),
+            "speedup_repeats": speedup,
+            "speedup_min_median_max": [lo, median(&speedup), hi],
+        })
+    });
     Ok(json!({
         "bench": if args.batch == 0 { "env" } else { "batch" },
         "scenario": args.scenario,
@@ -220,6 +272,7 @@ fn run(args: &Args) -> Result<Value, String> {
         "us_per_step_repeats": us,
         "us_per_call": us_per_step * k as f64,
         "steps_per_s": 1e6 / us_per_step,
+        "pair": pair,
     }))
 }
 

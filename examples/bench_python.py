@@ -11,7 +11,14 @@ Not a timed test: a benchmark that prints its figures and a markdown table for t
 2. **Vector env** — ``gymnasium.make_vec(id, n, vectorization_mode="vector_entry_point")``
    for n = 1, 2, 4, 8 against the Rust ``Batch`` of the same n (``bench_env --batch n``),
    on both configs: env-steps/s, speed-up over n = 1, Python µs per call.
-3. **Where the Python time goes** — the pieces of the Python layer timed without any Rust
+3. **Speed-up, paired** — the figure the targets use: ``make_vec(n = 2 × cores)`` against
+   ``make_vec(1)``, and the Rust ``Batch`` of the same sizes (``bench_env --batch n --pair 1``),
+   each pair built once and timed in alternation, block by block (the side going first
+   alternates), every block whole episodes of every env. On a host whose load changes
+   within a second, separate runs of the two sizes (section 2) can land in different
+   states; a pair shares one. Reported: the min–median–max of the per-pair ratios and the
+   ratio of the two sides' fastest blocks.
+4. **Where the Python time goes** — the pieces of the Python layer timed without any Rust
    work (``timeit``, stub cores).
 
 Every side is seeded (seed 0; a batch seeds env i with i), warmed up, and times steps only:
@@ -79,6 +86,8 @@ ONE_ENV_PLAN = {"paper": (1, 8, 3), "cheap": (200, 500, 10)}
 #: Per config: (warm-up calls, env steps per block, blocks) of the vector runs.
 VEC_PLAN = {"paper": (1, 24, 3), "cheap": (20, 1600, 3)}
 VEC_SIZES = (1, 2, 4, 8)
+#: Pairs (blocks per side) of the paired speed-up, paper config.
+PAIRS = 16
 
 CARGO_BASE = ["cargo", "run", "--release", "--locked", "-q", "-p", "env_core", "--example", "bench_env", "--"]
 COMMANDS: list[str] = []
@@ -92,7 +101,8 @@ def log(msg: str) -> None:
 
 
 def rust_bench(
-    overrides: dict[str, Any], steps: int, warmup: int, repeats: int, batch: int = 0, threads: int = 0
+    overrides: dict[str, Any], steps: int, warmup: int, repeats: int, batch: int = 0, threads: int = 0,
+    pair: int = 0,
 ) -> dict[str, Any]:
     """One run of ``bench_env``: its JSON line."""
     args = [
@@ -106,6 +116,8 @@ def rust_bench(
     ]  # fmt: skip
     if batch:
         args += ["--batch", str(batch), "--threads", str(threads)]
+    if pair:
+        args += ["--pair", str(pair)]
     cmd = CARGO_BASE + args
     line = shlex.join(cmd)
     if line not in COMMANDS:
@@ -180,6 +192,56 @@ def vec_python(
     ep = Episodes(lambda: venv.step(actions), lambda: venv.step(actions), decisions)
     calls = -(-steps // n)
     return py_blocks(ep, warmup, calls, blocks, steps_per_call=n), venv
+
+
+def speedup_stats(slow_us: list[float], fast_us: list[float]) -> dict[str, Any]:
+    """Per-pair ratios ``slow / fast`` of µs per env step, as min–median–max, and the ratio
+    of the two sides' fastest blocks."""
+    ratios = [a / b for a, b in zip(slow_us, fast_us)]
+    return {
+        "speedup_min_median_max": [min(ratios), median(ratios), max(ratios)],
+        "speedup_of_minima": min(slow_us) / min(fast_us),
+        "speedup_repeats": ratios,
+        "us_per_step": [median(slow_us), median(fast_us)],
+    }
+
+
+def vec_pair_python(n: int, overrides: dict[str, Any], pairs: int, threads: int) -> dict[str, Any]:
+    """``make_vec(1)`` and ``make_vec(n)`` timed in alternation: one block each per pair, every
+    block ``n`` whole episodes of env steps (``n`` episodes of the one env, one of each of the
+    ``n``), the side going first alternating."""
+    decisions = vortex_gym.envs.make_core_env(SCENARIO, None, **overrides).decisions
+    sides = {}
+    for k in (1, n):
+        venv: Any = gym.make_vec(ENV_ID, k, vectorization_mode="vector_entry_point", threads=threads, **overrides)
+        venv.reset(seed=SEED)
+        actions = np.tile(ACTION, (k, 1))
+        ep = Episodes(lambda v=venv, a=actions: v.step(a), lambda v=venv, a=actions: v.step(a), decisions)
+        ep.run(1)  # warm-up
+        sides[k] = (venv, ep)
+    us: dict[int, list[float]] = {1: [], n: []}
+    for p in range(pairs):
+        for k in ((1, n) if p % 2 == 0 else (n, 1)):
+            calls = decisions * n // k
+            us[k].append(sides[k][1].run(calls) * 1e6 / (calls * k))
+    out = speedup_stats(us[1], us[n])
+    out["py_threads"] = sides[n][0].unwrapped.core.threads
+    for venv, _ in sides.values():
+        venv.close()
+    return out
+
+
+def pair_section(n: int, pairs: int, threads: int) -> dict[str, Any]:
+    """Section 3 (module docs), paper config: Rust first, then Python."""
+    ov = CONFIGS["paper"]
+    decisions = vortex_gym.envs.make_core_env(SCENARIO, None, **ov).decisions
+    log(f"  paired speed-up, paper: Rust Batch({n}) against Batch(1), {pairs} pairs")
+    out = rust_bench(ov, decisions * n, 1, pairs, batch=n, threads=threads, pair=1)
+    rust = speedup_stats(out["pair"]["us_per_step_repeats"], out["us_per_step_repeats"])
+    rust["threads"] = out["threads"]
+    log(f"  paired speed-up, paper: make_vec({n}) against make_vec(1), {pairs} pairs")
+    py = vec_pair_python(n, ov, pairs, threads)
+    return {"n": n, "rust": rust, "py": py}
 
 
 # Where the Python time goes ---------------------------------------------------------------
@@ -382,6 +444,20 @@ def report(one: dict[str, Any], vec: dict[str, Any], parts: dict[str, float], me
                 f"| {fmt_over(row['overhead_us'] * n, row['noise_us'] * n)} |"
             )
         add("")
+    pr = meta.get("paired")
+    if pr:
+        n = pr["n"]
+        add(f"Speed-up of {n} envs over one, paper config, **paired** ({len(pr['rust']['speedup_repeats'])} "
+            f"pairs of alternating blocks of whole episodes; the ratio per pair, min–median–max, and "
+            f"the ratio of the two sides' fastest blocks):")  # fmt: skip
+        add("")
+        add("| side | per-pair speed-up, min–median–max | of the fastest blocks |")
+        add("|---|---|---|")
+        for label, side in ((f"Rust `Batch({n})` / `Batch(1)` ({pr['rust']['threads']} threads)", pr["rust"]),
+                            (f"`make_vec({n})` / `make_vec(1)`", pr["py"])):  # fmt: skip
+            lo, mid, hi = side["speedup_min_median_max"]
+            add(f"| {label} | {lo:.2f}–{mid:.2f}–{hi:.2f}× | {side['speedup_of_minima']:.2f}× |")
+        add("")
     add("Where the Python time goes (no Rust stepping: `timeit`, best of 7, stub cores; cheap config):")
     add("")
     add("| piece | µs |")
@@ -402,7 +478,7 @@ def report(one: dict[str, Any], vec: dict[str, Any], parts: dict[str, float], me
     return "\n".join(lines)
 
 
-def design_checks(one: dict[str, Any], vec: dict[str, Any], cores: int) -> list[str]:
+def design_checks(one: dict[str, Any], vec: dict[str, Any], cores: int, paired: dict[str, Any] | None = None) -> list[str]:
     """DESIGN.md's two figures on this run: PASS / FAIL, with the noise next to the margin."""
     out = []
     g, c = one["cheap"]["gym"], one["cheap"]["core"]
@@ -417,7 +493,24 @@ def design_checks(one: dict[str, Any], vec: dict[str, Any], cores: int) -> list[
     )
     n = 2 * cores
     paper = vec["paper"]
-    if n in paper:
+    if paired is not None and paired["n"] == n:
+        # The paired figure (section 3): both sizes timed in alternation.
+        vs_vec1 = paired["py"]["speedup_min_median_max"][1]
+        vs_make = one["paper"]["gym"]["py_us"] / paired["py"]["us_per_step"][1]
+        rust = paired["rust"]["speedup_min_median_max"][1]
+        worst = min(vs_vec1, vs_make)
+        verdict = "PASS" if worst >= 1.7 else "FAIL"
+        lo, _, hi = paired["py"]["speedup_min_median_max"]
+        if lo < 1.7 <= hi:
+            verdict += f" (pairs range {lo:.2f}–{hi:.2f}×: a noisy host)"
+        if cores != 2:
+            verdict += f" (measured on {cores} cores, not 2)"
+        out.append(
+            f"`make_vec` of 2 × cores = {n} envs (paper config, paired): {vs_vec1:.2f}× `make_vec(n=1)`, "
+            f"{vs_make:.2f}× one `gymnasium.make` env (Rust `Batch` alone: {rust:.2f}×): "
+            f"target ≥ 1.7× (the lower of the two): {verdict}"
+        )
+    elif n in paper:
         vs_vec1 = paper[1]["py_us"] / paper[n]["py_us"]
         vs_make = one["paper"]["gym"]["py_us"] / paper[n]["py_us"]
         rust = paper[1]["rust_us"] / paper[n]["rust_us"]
@@ -444,6 +537,7 @@ def main() -> int:
     ap.add_argument("--vec-rounds", type=int, default=3, help="interleaved rounds of the vector runs (default 3)")
     ap.add_argument("--scale", type=float, default=1.0, help="multiply every step count (default 1)")
     ap.add_argument("--threads", type=int, default=0, help="Rust threads of the batches (0: one per core)")
+    ap.add_argument("--pairs", type=int, default=PAIRS, help=f"pairs of the paired speed-up (default {PAIRS}; 0: skip it)")
     ap.add_argument("--json", type=Path, help="also write every figure to this JSON file")
     args = ap.parse_args()
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
@@ -458,6 +552,7 @@ def main() -> int:
     one = one_env_section(args.rounds, args.scale)
     log("vector env (Rust Batch, gymnasium.make_vec):")
     vec = vec_section(args.vec_rounds, args.scale, args.threads)
+    paired = pair_section(2 * cores, args.pairs, args.threads) if args.pairs else None
     log("where the Python time goes:")
     parts = breakdown(CHEAP)
     busy1 = cpu_busy()
@@ -470,12 +565,13 @@ def main() -> int:
         "numpy": np.__version__,
         "vortex_gym": vortex_gym.__version__,
         "seconds": time.perf_counter() - t_start,
+        "paired": paired,
     }
     if max(busy0, busy1) > 0.25:
         print(f"**Warning: the machine was busy ({meta['load']}): "
               "the figures below are not reliable; rerun on a quiet machine.**\n")  # fmt: skip
     print(report(one, vec, parts, meta))
-    for line in design_checks(one, vec, cores):
+    for line in design_checks(one, vec, cores, paired):
         print(f"- {line}")
     print()
     print(f"Run: `make bench-python` (= `.venv/bin/python examples/bench_python.py`), {meta['seconds']:.0f} s. "
@@ -486,6 +582,7 @@ def main() -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         doc: dict[str, Any] = {"meta": meta, "one_env": one, "vector": {k: {str(n): r for n, r in v.items()} for k, v in vec.items()}}
         doc["breakdown_us"] = parts
+        doc["paired"] = paired
         doc["commands"] = COMMANDS
         args.json.write_text(json.dumps(doc, indent=2) + "\n")
     return 0
