@@ -217,12 +217,15 @@ def main() -> int:
     print("| decisions/s | " + " | ".join(f"{x:.0f}" for x in res["decisions_per_s_by_n"].values()) + " |")
     print()
     m = res["machine"]
-    for when, p in (("before", probe0), ("after", probe1)):
-        one, two, sp = (p[k] for k in ("one_thread_ms_min_median_max", "two_threads_ms_min_median_max",
-                                        "speedup_min_median_max"))  # fmt: skip
-        print(f"Host probe {when} (`examples/host_probe.rs`, a throughput-bound loop): one thread "
-              f"{f3(one, 1, '.0f')} ms, two threads {f3(two, 1, '.0f')} ms, speed-up {f3(sp, 1, '.2f')}× "
-              f"(2× on dedicated cores).")  # fmt: skip
+    for when, pr in (("before", probe0), ("after", probe1)):
+        parts = []
+        for label, p in (("arithmetic", pr), ("cache-bound", pr["cache"])):
+            one, two, sp = (p[k] for k in ("one_thread_ms_min_median_max", "two_threads_ms_min_median_max",
+                                            "speedup_min_median_max"))  # fmt: skip
+            parts.append(f"{label}: one thread {f3(one, 1, '.0f')} ms, two threads {f3(two, 1, '.0f')} ms, "
+                         f"speed-up {f3(sp, 1, '.2f')}×")  # fmt: skip
+        print(f"Host probe {when} (`examples/host_probe.rs`; a steady one-thread time and 2× on quiet "
+              f"dedicated cores): {'; '.join(parts)}.")  # fmt: skip
     print()
     print(f"Machine: {m['cpus']} CPUs ({m['processor']}), Python {m['python']}; CPU busy before / after "
           f"{100 * busy0:.0f} % / {100 * busy1:.0f} %, load average {load0} / {load1}; {m['seconds']:.0f} s. "

@@ -1,6 +1,7 @@
 //! What the host gives this machine's cores right now: a throughput-bound arithmetic loop
-//! (32 independent multiply–add chains, no memory traffic) timed on one thread and on two
-//! threads at once, in alternating rounds. Prints one JSON line.
+//! (32 independent multiply–add chains, no memory traffic) and a cache-bound one (a chase
+//! of dependent loads through a 4 MB buffer: beyond L2, within L3), each timed on one
+//! thread and on two threads at once, in alternating rounds. Prints one JSON line.
 //!
 //! ```text
 //! cargo run --release --locked -q -p env_core --example host_probe -- [--rounds R] [--iters N]
@@ -11,6 +12,8 @@
 //! cores share execution units with load it cannot see (an SMT sibling busy on the host),
 //! one thread's time moves between rounds and `speedup` falls below 2 — and so do the
 //! throughput figures and the multi-thread speed-ups of every benchmark run at that moment.
+//! A host whose neighbours load the shared caches or memory slows the cache-bound loop (and
+//! the filter, whose accumulators are read every dt) while the arithmetic one keeps its time.
 //! `make bench` runs this probe before and after its figures and records both.
 
 use serde_json::json;
@@ -33,15 +36,65 @@ fn work(iters: u64) -> f64 {
     acc.iter().sum()
 }
 
-/// Milliseconds of `threads` threads each running `work(iters)` at once.
-fn timed(threads: usize, iters: u64) -> f64 {
+/// Entries of the chased buffer: 4 MB of `u32`.
+const CHASE_LEN: usize = 1 << 20;
+
+/// A random cycle through `CHASE_LEN` entries (Sattolo's shuffle, a fixed LCG): each entry
+/// holds the index of the next.
+fn chase_buffer() -> Vec<u32> {
+    let mut next: Vec<u32> = (0..CHASE_LEN as u32).collect();
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    for i in (1..CHASE_LEN).rev() {
+        state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+        let j = (state >> 33) as usize % i;
+        next.swap(i, j);
+    }
+    next
+}
+
+/// `loads` dependent loads along the cycle of `next`: bound by cache latency.
+fn chase(next: &[u32], loads: u64) -> u32 {
+    let mut i = 0u32;
+    for _ in 0..loads {
+        i = next[i as usize];
+    }
+    i
+}
+
+/// Milliseconds of `threads` threads each running `f()` at once.
+fn timed(threads: usize, f: &(dyn Fn() + Sync)) -> f64 {
     let t0 = Instant::now();
     std::thread::scope(|s| {
         for _ in 0..threads {
-            s.spawn(|| black_box(work(black_box(iters))));
+            s.spawn(f);
         }
     });
     t0.elapsed().as_secs_f64() * 1e3
+}
+
+/// One loop's rounds: one thread, two threads, their speed-up.
+fn rounds_of(rounds: usize, f: &(dyn Fn() + Sync)) -> serde_json::Value {
+    timed(2, f); // wake both cores
+    let (mut one, mut two) = (Vec::new(), Vec::new());
+    for r in 0..rounds {
+        // The side going first alternates.
+        if r % 2 == 1 {
+            two.push(timed(2, f));
+        }
+        one.push(timed(1, f));
+        if r % 2 == 0 {
+            two.push(timed(2, f));
+        }
+    }
+    let speedup: Vec<f64> = one.iter().zip(&two).map(|(a, b)| 2.0 * a / b).collect();
+    json!({
+        "one_thread_ms": one,
+        "two_threads_ms": two,
+        "one_thread_ms_min_median_max": min_median_max(&one),
+        "two_threads_ms_min_median_max": min_median_max(&two),
+        "speedup": speedup,
+        "speedup_min_median_max": min_median_max(&speedup),
+    })
 }
 
 fn min_median_max(xs: &[f64]) -> [f64; 3] {
@@ -67,28 +120,20 @@ fn main() {
             }
         }
     }
-    timed(2, iters / 10); // wake both cores
-    let (mut one, mut two) = (Vec::new(), Vec::new());
-    for r in 0..rounds {
-        // The side going first alternates.
-        if r % 2 == 1 {
-            two.push(timed(2, iters));
-        }
-        one.push(timed(1, iters));
-        if r % 2 == 0 {
-            two.push(timed(2, iters));
-        }
-    }
-    let speedup: Vec<f64> = one.iter().zip(&two).map(|(a, b)| 2.0 * a / b).collect();
-    let v = json!({
-        "bench": "host_probe",
-        "iters": iters,
-        "one_thread_ms": one,
-        "two_threads_ms": two,
-        "one_thread_ms_min_median_max": min_median_max(&one),
-        "two_threads_ms_min_median_max": min_median_max(&two),
-        "speedup": speedup,
-        "speedup_min_median_max": min_median_max(&speedup),
+    let next = chase_buffer();
+    let arithmetic = rounds_of(rounds, &|| {
+        black_box(work(black_box(iters)));
     });
+    // Of the arithmetic loop's order of time at ~40 ns a load.
+    let loads = (iters / 8).max(1);
+    let cache = rounds_of(rounds, &|| {
+        black_box(chase(black_box(&next), loads));
+    });
+    let mut v = arithmetic.clone();
+    v["bench"] = json!("host_probe");
+    v["iters"] = json!(iters);
+    v["cache"] = cache;
+    v["cache"]["loads"] = json!(loads);
+    v["cache"]["buffer_bytes"] = json!(CHASE_LEN * 4);
     println!("{v}");
 }
