@@ -6,6 +6,9 @@
 //! liveliness token vanished) a [`ClientError::NoReply`] / [`ClientError::ServerLost`]. A
 //! call never blocks longer than its timeout (plus a small grace).
 //!
+//! [`Connection::open`] returns once the server answers a `ping` (its queryable is routed,
+//! not only its liveliness token seen).
+//!
 //! The connection declares the client's liveliness token `vortex/<ns>/clients/<id>`: the
 //! server frees this client's envs when the token vanishes (the connection is dropped, the
 //! process dies or the link is lost).
@@ -213,7 +216,7 @@ impl Connection {
             })
             .wait()
             .map_err(zerr)?;
-        Ok(Arc::new(Self {
+        let conn = Self {
             session,
             namespace: ns.clone(),
             server_id,
@@ -222,7 +225,35 @@ impl Connection {
             lost,
             _token: token,
             _server_watch: watch,
-        }))
+        };
+        conn.await_queryable(deadline)?;
+        Ok(Arc::new(conn))
+    }
+
+    /// `ping` until the server's queryable answers, or `deadline`. Zenoh may propagate a
+    /// liveliness token before the queryable declared ahead of it (eclipse-zenoh/zenoh#588):
+    /// a request sent then matches no queryable, and its query ends at once with no reply —
+    /// a `make` right after `open` failed with [`ClientError::NoReply`] behind a router. Any
+    /// reply proves the route: an error reply too (a server without `ping` answers
+    /// `not_found`).
+    fn await_queryable(&self, deadline: Instant) -> Result<()> {
+        let ping = p::encode(&p::PingRequest { v: p::VERSION });
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let err = match self.call_raw_timeout(
+                "ping",
+                ping.clone(),
+                left.clamp(Duration::from_millis(50), Duration::from_millis(500)),
+            ) {
+                Ok(_) => return Ok(()),
+                Err(e @ (ClientError::NoReply { .. } | ClientError::Timeout { .. })) => e,
+                Err(e) => return Err(e),
+            };
+            if Instant::now() >= deadline {
+                return Err(err);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
 
     /// The server's id.

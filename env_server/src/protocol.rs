@@ -21,7 +21,7 @@ pub const DEFAULT_NAMESPACE: &str = "vortex";
 pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 
 /// The operations of a server, each a queryable at `vortex/<namespace>/<server_id>/<op>`.
-pub const OPS: [&str; 7] = ["make", "spec", "reset", "step", "step_batch", "plan", "close"];
+pub const OPS: [&str; 8] = ["ping", "make", "spec", "reset", "step", "step_batch", "plan", "close"];
 
 /// `vortex/<namespace>/<server_id>/<op>`: the key expression of a request.
 pub fn op_key(namespace: &str, server_id: &str, op: &str) -> String {
@@ -155,6 +155,23 @@ pub struct MakeRequest {
     /// The client's id: the batch is freed when `vortex/<ns>/clients/<client_id>` vanishes.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub client_id: Option<String>,
+}
+
+/// The request of `ping`: a readiness round trip, touching no env.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PingRequest {
+    /// Protocol version.
+    pub v: u32,
+}
+
+/// The reply of `ping`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PingReply {
+    /// Protocol version.
+    pub v: u32,
+    /// The server's id.
+    pub server_id: String,
 }
 
 /// A request naming one batch: `spec` and `close`.

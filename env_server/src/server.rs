@@ -384,6 +384,10 @@ fn decode<T: serde::de::DeserializeOwned>(op: &str, payload: &[u8]) -> Result<T,
 
 fn handle(state: &State, op: &str, payload: &[u8]) -> Reply {
     match op {
+        "ping" => {
+            let _: p::PingRequest = decode(op, payload)?;
+            Ok(p::encode(&p::PingReply { v: p::VERSION, server_id: state.id.clone() }))
+        }
         "make" => make(state, decode(op, payload)?),
         "spec" => {
             let r: p::EnvRequest = decode(op, payload)?;

@@ -183,3 +183,48 @@ def test_remote_turn_option_has_three_action_components(server):
     finally:
         env.close()
         local.close()
+
+
+def test_a_token_seen_before_its_queryable_does_not_lose_the_first_request():
+    """Regression: Zenoh may deliver a server's liveliness token before the queryable behind
+    it (eclipse-zenoh/zenoh#588), and a request sent then matches no queryable: no reply. The
+    client took the token for a serving server and its first request was lost. Here a router
+    holds the server's token 0.4 s before the server starts: the client must wait for the
+    queryable (its ``ping``) and its ``make`` must succeed."""
+    import json
+    import os
+    import threading
+
+    import zenoh
+    from server_util import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    namespace = f"early{os.getpid()}"
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("router"))
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    router = zenoh.open(conf)
+    token = router.liveliness().declare_token(f"vortex/{namespace}/late/alive")
+    started: dict[str, Server] = {}
+
+    def start_late() -> None:
+        time.sleep(0.4)
+        started["server"] = Server("--mode", "client", "--connect", endpoint, namespace=namespace, id="late", listen=False)
+
+    late = threading.Thread(target=start_late)
+    late.start()
+    try:
+        t0 = time.monotonic()
+        venv = RemoteVectorEnv(1, connect=endpoint, namespace=namespace, server_ids=["late"], timeout=20.0, **CHEAP)
+        waited = time.monotonic() - t0
+        obs, _ = venv.reset(seed=0)
+        assert obs.shape[0] == 1
+        assert waited >= 0.3, f"made after {waited:.3f} s, before the server's queryable existed"
+        venv.close()
+    finally:
+        late.join()
+        if "server" in started:
+            started["server"].stop()
+        token.undeclare()
+        router.close()

@@ -297,11 +297,11 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
             if want is not None:
                 missing = [s for s in want if s not in found]
                 if not missing:
-                    return [found[s] for s in want]
+                    return self._await_queryables([found[s] for s in want], deadline)
             else:
                 enough = all(per_endpoint) and (num_servers is None or len(order) >= num_servers)
                 if enough:
-                    return [found[s] for s in order]
+                    return self._await_queryables([found[s] for s in order], deadline)
             if time.monotonic() >= deadline:
                 pattern = f"vortex/{self.namespace}/*/alive"
                 if want is not None:
@@ -310,6 +310,29 @@ class RemoteVectorEnv(gym.vector.VectorEnv):
                 if silent:
                     raise ServerError(f"no env_server alive under `{pattern}` through {silent} within {self.timeout} s")
                 raise ServerError(f"{len(order)} env_server(s) alive under `{pattern}` within {self.timeout} s, `num_servers` = {num_servers} asked")
+            time.sleep(0.02)
+
+    def _await_queryables(
+        self, servers: list[tuple[zenoh.Session, str, str]], deadline: float
+    ) -> list[tuple[zenoh.Session, str, str]]:
+        """``servers``, once each answers a ``ping`` (any reply: a server without ``ping``
+        answers ``not_found``), or ServerError at ``deadline``. Zenoh may deliver a server's
+        liveliness token before the queryable behind it (eclipse-zenoh/zenoh#588); a request
+        sent then matches no queryable and its query ends at once with no reply."""
+        ping = msgpack.packb({"v": PROTOCOL_VERSION})
+        waiting = list(servers)
+        while True:
+            silent = []
+            for session, sid, cid in waiting:
+                wait = max(0.05, min(0.5, deadline - time.monotonic()))
+                if not list(session.get(f"vortex/{self.namespace}/{sid}/ping", payload=ping, timeout=wait)):
+                    silent.append((session, sid, cid))
+            if not silent:
+                return servers
+            if time.monotonic() >= deadline:
+                ids = [sid for _, sid, _ in silent]
+                raise ServerError(f"servers {ids} are alive but not serving: no queryable answered `ping` within {self.timeout} s")
+            waiting = silent
             time.sleep(0.02)
 
     @staticmethod
