@@ -76,8 +76,8 @@ def shown(path: Path) -> str:
 
 
 def probe() -> dict[str, Any]:
-    """The host's state (``examples/host_probe.rs``): one thread's and two threads' time of a
-    throughput-bound loop, and their speed-up, over six alternating rounds."""
+    """The host's state (``examples/host_probe.rs``): one thread's and two threads' time of an
+    arithmetic loop and of a cache-bound one, and their speed-ups, over six alternating rounds."""
     exe = ROOT / "target" / "release" / "examples" / "host_probe"
     return json.loads(run([str(exe), "--rounds", "6", "--iters", "10000000"], capture_output=True).stdout)
 

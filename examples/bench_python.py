@@ -498,36 +498,32 @@ def design_checks(one: dict[str, Any], vec: dict[str, Any], cores: int, paired: 
         vs_vec1 = paired["py"]["speedup_min_median_max"][1]
         vs_make = one["paper"]["gym"]["py_us"] / paired["py"]["us_per_step"][1]
         rust = paired["rust"]["speedup_min_median_max"][1]
-        worst = min(vs_vec1, vs_make)
-        verdict = "PASS" if worst >= 1.7 else "FAIL"
         lo, _, hi = paired["py"]["speedup_min_median_max"]
-        if lo < 1.7 <= hi:
-            verdict += f" (pairs range {lo:.2f}–{hi:.2f}×: a noisy host)"
-        if cores != 2:
-            verdict += f" (measured on {cores} cores, not 2)"
-        out.append(
-            f"`make_vec` of 2 × cores = {n} envs (paper config, paired): {vs_vec1:.2f}× `make_vec(n=1)`, "
-            f"{vs_make:.2f}× one `gymnasium.make` env (Rust `Batch` alone: {rust:.2f}×): "
-            f"target ≥ 1.7× (the lower of the two): {verdict}"
-        )
+        noisy = lo < 1.7 <= hi
+        noise_note = f" (pairs range {lo:.2f}–{hi:.2f}×: a noisy host)"
+        label = "paper config, paired"
     elif n in paper:
         vs_vec1 = paper[1]["py_us"] / paper[n]["py_us"]
         vs_make = one["paper"]["gym"]["py_us"] / paper[n]["py_us"]
         rust = paper[1]["rust_us"] / paper[n]["rust_us"]
-        worst = min(vs_vec1, vs_make)
-        verdict = "PASS" if worst >= 1.7 else "FAIL"
         rel = sum(r["py_noise_us"] / r["py_us"] for r in (paper[1], paper[n]))
-        if abs(worst - 1.7) <= worst * rel:
-            verdict += f" (within the noise, ±{100 * rel:.0f} %: rerun on a quiet machine)"
-        if cores != 2:
-            verdict += f" (measured on {cores} cores, not 2)"
-        out.append(
-            f"`make_vec` of 2 × cores = {n} envs (paper config): {vs_vec1:.2f}× `make_vec(n=1)`, "
-            f"{vs_make:.2f}× one `gymnasium.make` env (Rust `Batch` alone: {rust:.2f}×): "
-            f"target ≥ 1.7× (the lower of the two): {verdict}"
-        )
+        noisy = abs(min(vs_vec1, vs_make) - 1.7) <= min(vs_vec1, vs_make) * rel
+        noise_note = f" (within the noise, ±{100 * rel:.0f} %: rerun on a quiet machine)"
+        label = "paper config"
     else:
         out.append(f"`make_vec` of 2 × cores = {n} envs: not among n = {VEC_SIZES}; not checked")
+        return out
+    worst = min(vs_vec1, vs_make)
+    verdict = "PASS" if worst >= 1.7 else "FAIL"
+    if noisy:
+        verdict += noise_note
+    if cores != 2:
+        verdict += f" (measured on {cores} cores, not 2)"
+    out.append(
+        f"`make_vec` of 2 × cores = {n} envs ({label}): {vs_vec1:.2f}× `make_vec(n=1)`, "
+        f"{vs_make:.2f}× one `gymnasium.make` env (Rust `Batch` alone: {rust:.2f}×): "
+        f"target ≥ 1.7× (the lower of the two): {verdict}"
+    )
     return out
 
 

@@ -129,7 +129,7 @@ fn main() {
     let cache = rounds_of(rounds, &|| {
         black_box(chase(black_box(&next), loads));
     });
-    let mut v = arithmetic.clone();
+    let mut v = arithmetic;
     v["bench"] = json!("host_probe");
     v["iters"] = json!(iters);
     v["cache"] = cache;

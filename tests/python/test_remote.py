@@ -5,12 +5,16 @@ exceptions, and a killed server raises ServerError within the timeout."""
 
 from __future__ import annotations
 
+import json
+import os
+import threading
 import time
 
 import numpy as np
 import pytest
+import zenoh
 from gymnasium.vector import AutoresetMode
-from server_util import CHEAP, Server
+from server_util import CHEAP, Server, free_port
 
 import vortex_gym
 from vortex_gym.remote import RemoteVectorEnv
@@ -191,13 +195,6 @@ def test_a_token_seen_before_its_queryable_does_not_lose_the_first_request():
     client took the token for a serving server and its first request was lost. Here a router
     holds the server's token 0.4 s before the server starts: the client must wait for the
     queryable (its ``ping``) and its ``make`` must succeed."""
-    import json
-    import os
-    import threading
-
-    import zenoh
-    from server_util import free_port
-
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     namespace = f"early{os.getpid()}"
     conf = zenoh.Config()
