@@ -553,12 +553,27 @@ impl<F: FlowModel + Clone> SystemRun for ClosedLoop<F> {
     /// Four runs at a time in SIMD lanes where they can share them (a lane flow such as the
     /// Rankine vortex, the same fleet and controller settings: the gramian's runs), bit for
     /// bit the runs stepped alone; the others one by one.
+    ///
+    /// The runs whose truth shares the estimate's `r_max` and `μ` (the `v_max ± ε` runs of
+    /// eq. (21)) are grouped apart from the others: their lanes evaluate one flow profile
+    /// where the others evaluate two (`RankineVortex::pair_lanes`). Each run's bits do not
+    /// depend on its group.
     fn trajectories(runs: Vec<Self>, steps: usize, p: usize) -> Vec<Vec<f64>> {
-        let mut out = Vec::with_capacity(runs.len());
-        for group in runs.chunks(crate::closed_loop::lanes::LANES) {
-            match crate::closed_loop::lanes::trajectories(group, steps) {
-                Some(t) if p == 2 * group[0].n_vehicles() => out.extend(t),
-                _ => out.extend(group.iter().map(|run| trajectory(run.clone(), steps, p))),
+        use crate::closed_loop::lanes::{LANES, shares_profile};
+        let n = runs.len();
+        let (shared, other): (Vec<_>, Vec<_>) =
+            runs.into_iter().enumerate().partition(|(_, r)| shares_profile(r));
+        let mut out: Vec<Vec<f64>> = vec![Vec::new(); n];
+        for part in [shared, other] {
+            let (index, part): (Vec<usize>, Vec<Self>) = part.into_iter().unzip();
+            for (group, index) in part.chunks(LANES).zip(index.chunks(LANES)) {
+                let t = match crate::closed_loop::lanes::trajectories(group, steps) {
+                    Some(t) if p == 2 * group[0].n_vehicles() => t,
+                    _ => group.iter().map(|run| trajectory(run.clone(), steps, p)).collect(),
+                };
+                for (&i, t) in index.iter().zip(t) {
+                    out[i] = t;
+                }
             }
         }
         out

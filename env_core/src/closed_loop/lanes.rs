@@ -214,6 +214,12 @@ impl<F: FlowModel> SimdKernel for StepVehicles<'_, F> {
     }
 }
 
+/// Whether the loop's truth and estimate share `r_max` and `μ`: one flow profile serves
+/// both ([`RankineVortex::pair_lanes`]).
+pub(crate) fn shares_profile<F: FlowModel>(l: &ClosedLoop<F>) -> bool {
+    l.truth[0] == l.estimate[0] && l.truth[2] == l.estimate[2]
+}
+
 /// Whether `loops` can share lanes: at most [`LANES`] of them, at least one, all of a lane
 /// flow, the same number of vehicles, integration settings and controller (law, gain,
 /// informed flags).
@@ -245,7 +251,7 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
             param(&|l| l.estimate[1]),
             param(&|l| l.estimate[2]),
         ]);
-        let shared = loops.iter().all(|l| l.truth[0] == l.estimate[0] && l.truth[2] == l.estimate[2]);
+        let shared = loops.iter().all(shares_profile);
         let mut states = States::new(n);
         for k in 0..n {
             states.x[k] = Lanes::<W>::from_fn(|i| lane(i).states[k].x);
