@@ -122,6 +122,9 @@ impl AmpCore {
                 let i = live.trailing_zeros() as usize;
                 live &= live - 1;
                 let (a, b) = sums.get(i);
+                if !rows.may_reach(a, b, half_c, best_l) {
+                    continue;
+                }
                 let (flat, l) = row_argmax(c, &rows, lo + i, a, b, half_c);
                 if l > best_l || (l == best_l && flat < best) {
                     best = flat;
@@ -419,6 +422,50 @@ impl<'a> RowSearch<'a> {
         (best, best_l)
     }
 
+    /// Whether the row with accumulators `a`, `b` may reach or tie `t` (a computed value):
+    /// `false` only when every computed `amp_log` of the row is below `t`, tested at one
+    /// node.
+    ///
+    /// [`SkipTest`] bounds a row by its peak `P − ½C`, but on the paper grid the amplitude
+    /// posterior of a row is far narrower than `dv`: the best node sits up to
+    /// `½a(dv/2)²` below the peak, and most rows that pass the skip test fall short of `t`
+    /// ([`AmpCore::map_index`] searched ~67 rows per search for ~2 improvements on the
+    /// first segment after a reset). Here `centre` is the node [`RowSearch::argmax`]
+    /// centres its window on. In exact arithmetic the nearest node `n*` to `v* = b/a`
+    /// holds the row's largest value; `centre` differs from it only when `v*` lies within
+    /// `δ` of a midpoint, `δ ≤ 32ε(|v*| + v_m)` covering the rounding of `pos` and of the
+    /// nodes, and then `L(n*) − L(centre) ≤ a·dv·δ·(1 + o(1))`. Every computed value is
+    /// within `5εS` of the exact one (`S = v_m|b| + ½v_m²a + ½C`, [`RowSearch::argmax`]),
+    /// so every computed value of the row is at most
+    /// `L̂(centre) + 10εS + 32ε dv (|b| + a v_m)`; the margin used is over six times that.
+    /// The clamp to `[LOG_FLOOR, LOG_CEIL]` is monotone and 1-Lipschitz, so the bound holds
+    /// for the clamped values too. `true` (search the row) whenever [`RowSearch::argmax`]
+    /// would not use its window or `t` is the floor.
+    #[cfg_attr(not(debug_assertions), inline(always))]
+    pub(super) fn may_reach(&self, a: f64, b: f64, half_c: f64, t: f64) -> bool {
+        if !(self.window_ok
+            && a > 0.0
+            && a.is_finite()
+            && b.is_finite()
+            && half_c.is_finite()
+            && t > LOG_FLOOR)
+        {
+            return true;
+        }
+        let n = self.v.len();
+        let vm = self.v_abs_max;
+        let scale = vm * b.abs() + 0.5 * vm * vm * a + half_c.abs();
+        if scale.is_nan() || scale >= 1e299 {
+            return true;
+        }
+        let pos = ((b / a - self.v[0]) * self.inv_dv).clamp(0.0, (n - 1) as f64);
+        let centre = (pos + 0.5) as usize;
+        const K: f64 = 64.0 * f64::EPSILON;
+        let margin = K * scale + (4.0 * K) * (self.dv * (b.abs() + a * vm));
+        let reach = amp_log(self.v[centre], a, b, half_c) + margin;
+        reach.partial_cmp(&t) != Some(std::cmp::Ordering::Less)
+    }
+
     /// Argmax over `v` of `amp_log(v, a, b, half_c)`, lowest index among ties.
     ///
     /// `L(v)` is a concave quadratic with its peak at `v* = b / a`. Let `n` be a node
@@ -530,6 +577,62 @@ mod tests {
         }
         let chunks = 2500usize.div_ceil(SKIP_CHUNK);
         assert!(asleep_at_end * 2 > chunks, "{asleep_at_end} of {chunks} chunks dormant");
+    }
+
+    /// The one-node test refuses a sharp row whose best node is well below the threshold
+    /// though its peak is above it (what it is for), and keeps it at its own maximum.
+    #[test]
+    fn the_one_node_test_refuses_a_row_whose_peak_falls_between_nodes() {
+        let axis = GridAxis::new(0.0, 1.0, 51);
+        let v = axis.nodes();
+        let rows = RowSearch::new(&v, axis.step(), 1.0, true);
+        // Peak at v* = 0.51 (half-way between two nodes), width 1/sqrt(a) = 0.001.
+        let (a, half_c) = (1e6, 0.0);
+        let b = 0.51 * a;
+        let peak = b * b / (2.0 * a);
+        let (_, best) = rows.scan(0, 51, a, b, half_c);
+        assert!(peak - best > 10.0, "peak {peak}, best node {best}");
+        assert!(rows.may_reach(a, b, half_c, best));
+        assert!(!rows.may_reach(a, b, half_c, best + 1e-6 * peak));
+        // A skip test at the same threshold lets it through (the peak is above it).
+        assert!(!SkipTest::new(best + 1e-6 * peak, half_c, 1.0).skips(a, b));
+    }
+
+    proptest! {
+        // Cheap cases, and the ties near a midpoint that the margin is for are rare: with no
+        // margin this fails within a few thousand cases.
+        #![proptest_config(ProptestConfig::with_cases(16384))]
+
+        /// `RowSearch::may_reach` refuses a row only when every computed value of it is
+        /// below the threshold: thresholds at, just above and just below the row's maximum.
+        #[test]
+        fn a_row_refused_by_the_one_node_test_is_below_the_threshold(
+            n in 6usize..=60,
+            lo in -2.0f64..0.5,
+            width in prop::sample::select(vec![0.1, 1.0, 3.0]),
+            a in prop::sample::select(vec![1e-12, 0.5, 2.0, 1e4, 1e9, 1e14]),
+            b in -1e6f64..1e6,
+            mid in prop::option::of((0usize..60, prop::sample::select(vec![-1e-9, -1e-15, 0.0, 1e-15, 1e-9]))),
+            half_c in prop::sample::select(vec![0.0, 1.0, 1e5, 1e12]),
+            above in prop::sample::select(vec![-1.0, -1e-12, 0.0, 1e-15, 1e-12, 1e-9, 1.0, 1e3]),
+        ) {
+            let axis = GridAxis::new(lo, lo + width, n);
+            let v = axis.nodes();
+            // Or the peak near a midpoint between two nodes (where the window's centre and
+            // the best node may differ).
+            let b = mid.map_or(b, |(k, off)| a * (v[k.min(n - 2)] + 0.5 * axis.step() + off));
+            let vm = axis.lower.abs().max(axis.upper.abs());
+            let window_ok = 400.0 * f64::EPSILON * vm < axis.step();
+            let rows = RowSearch::new(&v, axis.step(), vm, window_ok);
+            let (_, best) = rows.scan(0, n, a, b, half_c);
+            let t = best + above * best.abs().max(1.0);
+            if !rows.may_reach(a, b, half_c, t) {
+                prop_assert!(best < t, "refused a row reaching {best} at t = {t}");
+            }
+            if above <= 0.0 {
+                prop_assert!(rows.may_reach(a, b, half_c, t));
+            }
+        }
     }
 
     proptest! {
