@@ -181,9 +181,13 @@ impl SimdKernel for MapSearch<'_> {
     }
 }
 
-/// Rows tested at once by the MAP search of the amplitude path.
-pub(super) const SKIP_CHUNK: usize = 32;
-const _: () = assert!(SKIP_CHUNK <= 32, "a chunk's live rows are the bits of a u32");
+/// Rows tested at once by the MAP search of the amplitude path: a chunk's fixed costs (its
+/// dormancy bound, the deferred-row check, the mask loop) against how finely chunks fall
+/// asleep. Measured on the paper grid (callgrind, `bench_env --steps 8 --warmup 0`): 64
+/// rows take the MAP searches of an episode from 29.4 M instructions (32 rows) to 25.0 M;
+/// 128 (a `u128` mask) raised the episode by 27 %.
+pub(super) const SKIP_CHUNK: usize = 64;
+const _: () = assert!(SKIP_CHUNK <= 64, "a chunk's live rows are the bits of a u64");
 
 /// The MAP search's test of a row against the best value `t` found so far, without a
 /// division: whether every computed `amp_log(v, a, b, half_c)` of the row (`|v| ≤ vm`) is
@@ -230,11 +234,11 @@ impl SkipTest {
     /// vectorises, the bits past `len` cleared. (A method, not a closure, so that it is
     /// compiled inside the AVX2 kernel.)
     #[cfg_attr(not(debug_assertions), inline(always))]
-    fn live_rows(&self, sums: &ChunkSums<'_>, len: usize) -> u32 {
+    fn live_rows(&self, sums: &ChunkSums<'_>, len: usize) -> u64 {
         let mut live = 0;
         for i in 0..SKIP_CHUNK {
             let (a, b) = sums.get(i);
-            live |= u32::from(!self.skips(a, b)) << i;
+            live |= u64::from(!self.skips(a, b)) << i;
         }
         if len < SKIP_CHUNK { live & ((1 << len) - 1) } else { live }
     }
