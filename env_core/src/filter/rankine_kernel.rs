@@ -199,6 +199,9 @@ struct Deferred {
     frozen: Vec<bool>,
     /// Whether some row is frozen.
     any_frozen: bool,
+    /// Scratch: the rows not frozen and their bands at the current update (one slot per
+    /// row, so that no update allocates).
+    active: Vec<(usize, usize)>,
     /// The first and last row of each chunk of the MAP search
     /// ([`SKIP_CHUNK`](super::map_search::SKIP_CHUNK) nodes).
     chunk_rows: Vec<(usize, usize)>,
@@ -227,6 +230,7 @@ impl RankineKernel {
             deferred: Deferred {
                 row: vec![NO_BAND; r_max.len()],
                 frozen: vec![false; r_max.len()],
+                active: vec![(0, 0); r_max.len()],
                 chunk_rows: (0..(r_max.len() * n_mu).div_ceil(SKIP_CHUNK))
                     .map(|c| {
                         let hi = ((c + 1) * SKIP_CHUNK).min(r_max.len() * n_mu);
@@ -362,6 +366,11 @@ impl RankineKernel {
             d.in_c.resize(n + 1, 0.0);
         }
         d.next.fill((0, 0));
+        // Pass 1, every row: its band `m`; a frozen row only widens its band's span. A loop
+        // apart from the rows' additions: once most rows are frozen, the rows it skips no
+        // longer pay for the additions' live slices (callgrind: ~60 instructions per row
+        // in one loop, mostly pointer bookkeeping spilled to the stack).
+        let mut active = 0;
         let mut m = n;
         for (j, &r) in self.r_max.iter().enumerate() {
             while m > 0 && self.prepared[m - 1].rad <= r {
@@ -371,8 +380,13 @@ impl RankineKernel {
                 // Band m's frozen rows lie within `next[m]` (first to last frozen row).
                 let band = &mut d.next[m];
                 *band = if band.0 == band.1 { (j, j + 1) } else { (band.0, j + 1) };
-                continue;
+            } else {
+                d.active[active] = (j, m);
+                active += 1;
             }
+        }
+        // Pass 2, the rows added to at this update, in row order.
+        for &(j, m) in &d.active[..active] {
             let (ia, ib) = (self.in_w[m] * self.inv_r2[j], self.in_c[m] * self.inv_r[j]);
             let (arow, brow) = (&mut a[j * n_mu..(j + 1) * n_mu], &mut b[j * n_mu..(j + 1) * n_mu]);
             if m == 0 {
