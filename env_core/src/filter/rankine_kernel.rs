@@ -48,9 +48,12 @@ fn add_row(a: &mut [f64], b: &mut [f64], q: &[f64], sw: &[f64], sc: &[f64], ia: 
         a4.copy_from_slice(&na.0);
         b4.copy_from_slice(&nb.0);
     }
-    for i in whole..n {
-        a[i] += (q[i] * q[i]) * sw[i] + ia;
-        b[i] += q[i] * sc[i] + ib;
+    // The tail (two nodes on a 50-node axis) zipped too: indexed, its bounds checks cost
+    // ~1 % of an episode's instructions (callgrind, `bench_env --steps 8`).
+    let tail = a[whole..].iter_mut().zip(&mut b[whole..]);
+    for ((a, b), ((q, sw), sc)) in tail.zip(q[whole..].iter().zip(&sw[whole..]).zip(&sc[whole..])) {
+        *a += (q * q) * sw + ia;
+        *b += q * sc + ib;
     }
 }
 
