@@ -500,14 +500,10 @@ impl Accumulator {
             }
         }
         let w = if t == 0 || t == steps { 0.5 * dt } else { dt } * layer_weight;
-        for layer in d.chunks_exact(m * p).take(layers) {
-            for i in 0..m {
-                let di = &layer[i * p..(i + 1) * p];
-                for j in i..m {
-                    let dj = &layer[j * p..(j + 1) * p];
-                    acc[i * m + j] += w * dot(di, dj);
-                }
-            }
+        if layers == 1 && m == 3 {
+            products3(d, acc, p, w);
+        } else {
+            products(d, acc, m, p, layers, w);
         }
     }
 
@@ -534,6 +530,40 @@ impl Accumulator {
 fn diff_into(out: &mut [f64], a: &[f64], b: &[f64], scale: f64) {
     for ((o, x), z) in out.iter_mut().zip(a).zip(b) {
         *o = scale * (x - z);
+    }
+}
+
+/// `acc[i m + j] += w dᵢ·dⱼ` for `i ≤ j` over each of the `layers` of `d` (`m` rows of `p`).
+fn products(d: &[f64], acc: &mut [f64], m: usize, p: usize, layers: usize, w: f64) {
+    for layer in d.chunks_exact(m * p).take(layers) {
+        for i in 0..m {
+            let di = &layer[i * p..(i + 1) * p];
+            for j in i..m {
+                let dj = &layer[j * p..(j + 1) * p];
+                acc[i * m + j] += w * dot(di, dj);
+            }
+        }
+    }
+}
+
+/// [`products`] for one layer of three parameters (the flow's), bit for bit: the six
+/// products at once, each the sum [`dot`] forms (from −0.0, `k` ascending), as six
+/// independent chains instead of one sum after another (callgrind: ~1 000 instructions per
+/// grid point with [`products`], a fifth of them loop bookkeeping; the planner's sweep
+/// −1.4 %).
+fn products3(d: &[f64], acc: &mut [f64], p: usize, w: f64) {
+    let (d0, d1, d2) = (&d[..p], &d[p..2 * p], &d[2 * p..3 * p]);
+    let mut s = [-0.0f64; 6];
+    for ((x, y), z) in d0.iter().zip(d1).zip(d2) {
+        s[0] += x * x;
+        s[1] += x * y;
+        s[2] += x * z;
+        s[3] += y * y;
+        s[4] += y * z;
+        s[5] += z * z;
+    }
+    for (k, (i, j)) in [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)].into_iter().enumerate() {
+        acc[i * 3 + j] += w * s[k];
     }
 }
 
@@ -866,6 +896,30 @@ pub fn argmin_xi(xis: impl IntoIterator<Item = f64>) -> Option<usize> {
 
 #[cfg(test)]
 mod tests {
+    /// The three-parameter products are [`super::products`]' bits, signed zeros included.
+    #[test]
+    fn three_parameter_products_match_the_general_loop_bit_for_bit() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = crate::Rng::seed_from_u64(21);
+        for case in 0..200 {
+            let p = 1 + case % 12;
+            let d: Vec<f64> = (0..3 * p)
+                .map(|k| match (case + k) % 7 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    _ => rng.random_range(-1e3..1e3) * 10f64.powi(rng.random_range(-8..8)),
+                })
+                .collect();
+            let (mut a, mut b) = (vec![0.0; 9], vec![0.0; 9]);
+            for w in [0.05, 0.1, 0.1] {
+                super::products(&d, &mut a, 3, p, 1, w);
+                super::products3(&d, &mut b, p, w);
+            }
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a), bits(&b), "case {case}");
+        }
+    }
+
     use super::*;
     use crate::flow::{AnyFlow, RankineVortex};
 
