@@ -580,9 +580,9 @@ impl<F: FlowModel + Clone> SystemRun for ClosedLoop<F> {
     fn step(&mut self) {
         ClosedLoop::step(self);
     }
-    /// Four runs at a time in SIMD lanes where they can share them (a lane flow such as the
-    /// Rankine vortex, the same fleet and controller settings: the gramian's runs), bit for
-    /// bit the runs stepped alone; the others one by one.
+    /// Up to eight runs at a time in SIMD lanes where they can share them (a lane flow such
+    /// as the Rankine vortex, the same fleet and controller settings: the gramian's runs),
+    /// bit for bit the runs stepped alone; the others one by one.
     ///
     /// The runs whose truth shares the estimate's `r_max` and `μ` (the `v_max ± ε` runs of
     /// eq. (21)) are grouped apart from the others: their lanes evaluate one flow profile
@@ -896,7 +896,10 @@ pub fn argmin_xi(xis: impl IntoIterator<Item = f64>) -> Option<usize> {
 
 #[cfg(test)]
 mod tests {
-    /// The three-parameter products are [`super::products`]' bits, signed zeros included.
+    use super::*;
+    use crate::flow::{AnyFlow, RankineVortex};
+
+    /// The three-parameter products are [`products`]' bits, signed zeros included.
     #[test]
     fn three_parameter_products_match_the_general_loop_bit_for_bit() {
         use rand::{RngExt, SeedableRng};
@@ -912,16 +915,13 @@ mod tests {
                 .collect();
             let (mut a, mut b) = (vec![0.0; 9], vec![0.0; 9]);
             for w in [0.05, 0.1, 0.1] {
-                super::products(&d, &mut a, 3, p, 1, w);
-                super::products3(&d, &mut b, p, w);
+                products(&d, &mut a, 3, p, 1, w);
+                products3(&d, &mut b, p, w);
             }
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&a), bits(&b), "case {case}");
         }
     }
-
-    use super::*;
-    use crate::flow::{AnyFlow, RankineVortex};
 
     /// One vehicle on the circle `(0, ρ)`, `R = 10`, in the flow `omega` (Fig. 3 setting).
     fn circle(rho: f64, omega: &[f64]) -> Result<ClosedLoopSystem<AnyFlow>> {

@@ -185,7 +185,7 @@ impl SimdKernel for MapSearch<'_> {
 /// dormancy bound, the deferred-row check, the mask loop) against how finely chunks fall
 /// asleep. Measured on the paper grid (callgrind, `bench_env --steps 8 --warmup 0`): 64
 /// rows take the MAP searches of an episode from 29.4 M instructions (32 rows) to 25.0 M;
-/// 128 (a `u128` mask) raised the episode by 27 %.
+/// 128 (a `u128` mask) cost the episode 27 % more instructions than 32.
 pub(super) const SKIP_CHUNK: usize = 64;
 const _: () = assert!(SKIP_CHUNK <= 64, "a chunk's live rows are the bits of a u64");
 
