@@ -367,6 +367,12 @@ impl RankineVortex {
         (sample, [-s * y, s * x])
     }
 
+    /// Whether parameter vectors `a` and `b` share `r_max` and `μ`, hence the profile
+    /// `(ρ / r_max)^(−μ)` at every point ([`RankineVortex::pair_lanes`]'s `shared`).
+    pub fn shares_profile(a: &[f64], b: &[f64]) -> bool {
+        a[0] == b[0] && a[2] == b[2]
+    }
+
     #[cfg_attr(not(debug_assertions), inline(always))]
     fn core_sample<T: Real>(p: &RankineLanes<T>, x: T, y: T) -> Sample<T> {
         let (a, zero) = (p.core, T::splat(0.0));
@@ -504,7 +510,7 @@ impl FlowModel for RankineVortex {
     /// bit for bit (same operations on the same values).
     #[inline]
     fn sample_and_velocity(&self, a: &[f64], b: &[f64], r: Vec2) -> (FlowSample, Vec2) {
-        let shared = a[0] == b[0] && a[2] == b[2];
+        let shared = Self::shares_profile(a, b);
         let (sample, v) = Self::pair_lanes(&RankineLanes::of(a), &RankineLanes::of(b), r.x, r.y, shared);
         (sample.into(), Vec2::new(v[0], v[1]))
     }

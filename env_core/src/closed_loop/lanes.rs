@@ -217,7 +217,7 @@ impl<F: FlowModel> SimdKernel for StepVehicles<'_, F> {
 /// Whether the loop's truth and estimate share `r_max` and `μ`: one flow profile serves
 /// both ([`RankineVortex::pair_lanes`]).
 pub(crate) fn shares_profile<F: FlowModel>(l: &ClosedLoop<F>) -> bool {
-    l.truth[0] == l.estimate[0] && l.truth[2] == l.estimate[2]
+    RankineVortex::shares_profile(&l.truth, &l.estimate)
 }
 
 /// Whether `loops` can share lanes: at most [`LANES`] of them, at least one, all of a lane

@@ -209,7 +209,7 @@ impl Prepared {
         (model.lane_flow() == Some(LaneFlow::Rankine)).then(|| Prepared {
             truth: RankineLanes::of(truth),
             estimate: RankineLanes::of(estimate),
-            shared: truth[0] == estimate[0] && truth[2] == estimate[2],
+            shared: RankineVortex::shares_profile(truth, estimate),
         })
     }
 }

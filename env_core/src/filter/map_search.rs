@@ -447,27 +447,31 @@ impl<'a> RowSearch<'a> {
     /// would not use its window or `t` is the floor.
     #[cfg_attr(not(debug_assertions), inline(always))]
     pub(super) fn may_reach(&self, a: f64, b: f64, half_c: f64, t: f64) -> bool {
-        if !(self.window_ok
-            && a > 0.0
-            && a.is_finite()
-            && b.is_finite()
-            && half_c.is_finite()
-            && t > LOG_FLOOR)
-        {
+        let Some((centre, scale)) = self.centre(a, b, half_c).filter(|_| t > LOG_FLOOR) else {
             return true;
+        };
+        const K: f64 = 64.0 * f64::EPSILON;
+        let margin = K * scale + (4.0 * K) * (self.dv * (b.abs() + a * self.v_abs_max));
+        let reach = amp_log(self.v[centre], a, b, half_c) + margin;
+        reach.partial_cmp(&t) != Some(std::cmp::Ordering::Less)
+    }
+
+    /// The node nearest to `v* = b / a` (the cast rounds; clamped to the axis) and the
+    /// rounding scale `S = v_m|b| + ½v_m²a + ½C` of the row's computed values; `None`
+    /// where neither [`RowSearch::argmax`]'s window nor [`RowSearch::may_reach`] applies:
+    /// no window on this axis, `a ≤ 0`, a non-finite sum, or `S ≥ 1e299`.
+    #[cfg_attr(not(debug_assertions), inline(always))]
+    fn centre(&self, a: f64, b: f64, half_c: f64) -> Option<(usize, f64)> {
+        if !(self.window_ok && a > 0.0 && a.is_finite() && b.is_finite() && half_c.is_finite()) {
+            return None;
         }
-        let n = self.v.len();
         let vm = self.v_abs_max;
         let scale = vm * b.abs() + 0.5 * vm * vm * a + half_c.abs();
         if scale.is_nan() || scale >= 1e299 {
-            return true;
+            return None;
         }
-        let pos = ((b / a - self.v[0]) * self.inv_dv).clamp(0.0, (n - 1) as f64);
-        let centre = (pos + 0.5) as usize;
-        const K: f64 = 64.0 * f64::EPSILON;
-        let margin = K * scale + (4.0 * K) * (self.dv * (b.abs() + a * vm));
-        let reach = amp_log(self.v[centre], a, b, half_c) + margin;
-        reach.partial_cmp(&t) != Some(std::cmp::Ordering::Less)
+        let pos = ((b / a - self.v[0]) * self.inv_dv).clamp(0.0, (self.v.len() - 1) as f64);
+        Some(((pos + 0.5) as usize, scale))
     }
 
     /// Argmax over `v` of `amp_log(v, a, b, half_c)`, lowest index among ties.
@@ -482,17 +486,10 @@ impl<'a> RowSearch<'a> {
     #[cfg_attr(not(debug_assertions), inline(always))]
     pub(super) fn argmax(&self, a: f64, b: f64, half_c: f64) -> (usize, f64) {
         let n = self.v.len();
-        if !(self.window_ok && a > 0.0 && a.is_finite() && b.is_finite() && half_c.is_finite()) {
-            return self.scan(0, n, a, b, half_c);
-        }
-        let vm = self.v_abs_max;
-        let scale = vm * b.abs() + 0.5 * vm * vm * a + half_c.abs();
-        if !(scale < 1e299 && 16.0 * f64::EPSILON * scale < a * self.dv * self.dv) {
-            return self.scan(0, n, a, b, half_c);
-        }
-        // Nearest node to v* (the cast rounds: `pos` is clamped to [0, n − 1]).
-        let pos = ((b / a - self.v[0]) * self.inv_dv).clamp(0.0, (n - 1) as f64);
-        let centre = (pos + 0.5) as usize;
+        let centre = match self.centre(a, b, half_c) {
+            Some((centre, scale)) if 16.0 * f64::EPSILON * scale < a * self.dv * self.dv => centre,
+            _ => return self.scan(0, n, a, b, half_c),
+        };
         // Five nodes holding centre ± 2 (shifted inward at the ends; `window_ok` ⇒ n > 5),
         // a fixed trip count the compiler unrolls into branch-free selects.
         let lo = centre.saturating_sub(2).min(n - 5);
