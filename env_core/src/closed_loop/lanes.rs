@@ -14,7 +14,7 @@ use super::{
     ClosedLoop, DynamicsConfig, FieldScratch, Integrator, derivative_xy, rk4_combine, turn_rate,
     vehicle_terms, wrap_angle,
 };
-use crate::flow::{FlowModel, LaneFlow, RankineLanes, RankineVortex};
+use crate::flow::{FlowModel, LaneFlow, RankineLanes, RankineVortex, Sample};
 use crate::formation::FormationControl;
 use crate::lanes::{Lanes, Real, SimdKernel, with_simd};
 
@@ -56,6 +56,12 @@ struct LaneLoops<'a, const W: usize> {
     /// The true flow at `states` when `cached`, for the next step's first stage.
     truth_at: Vec<[Lanes<W>; 2]>,
     cached: bool,
+    /// The estimated flow's sample at `states` when `estimate_cached` (set with the true
+    /// flow by [`LaneLoops::measure_true_flow`]: the lanes' estimates never change, so the
+    /// next step's first stage reuses it; [`RankineVortex::pair_lanes`] shares `‖r‖`'s
+    /// logarithm and the profile between the two, with the bits of each computed apart).
+    estimate_at: Vec<Sample<Lanes<W>>>,
+    estimate_cached: bool,
     field: FieldScratch<Lanes<W>>,
 }
 
@@ -277,18 +283,22 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
             probe: States::new(n),
             truth_at,
             cached: first.truth_cached,
+            estimate_at: Vec::with_capacity(n),
+            estimate_cached: false,
             field: FieldScratch::new(n),
         }
     }
 
     /// [`ClosedLoop::measure_true_flow`] of every lane: eq. (22) into
-    /// `out[lane][at..at + 2N]`, kept for the next step.
+    /// `out[lane][at..at + 2N]`, kept for the next step with the estimated flow's sample
+    /// there.
     #[cfg_attr(not(debug_assertions), inline(always))]
     fn measure_true_flow(&mut self, out: &mut [Vec<f64>], at: usize) {
+        self.estimate_at.clear();
         for k in 0..self.states.x.len() {
             let (x, y) = (self.states.x[k], self.states.y[k]);
-            let s = RankineVortex::scale(&self.truth, x, y);
-            let f = [-s * y, s * x];
+            let (est, f) = RankineVortex::pair_lanes(&self.estimate, &self.truth, x, y, self.shared);
+            self.estimate_at.push(est);
             self.truth_at[k] = f;
             for (i, o) in out.iter_mut().enumerate() {
                 o[at + 2 * k] = f[0].0[i];
@@ -296,6 +306,7 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
             }
         }
         self.cached = true;
+        self.estimate_cached = true;
     }
 
     /// [`ClosedLoop::step`] of every lane.
@@ -339,6 +350,7 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
             *th = wrap_lanes(*th);
         }
         self.cached = false;
+        self.estimate_cached = false;
     }
 
     /// The vector field at the states (or the probe) into `stages[stage]`, as
@@ -351,7 +363,9 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
         for k in 0..n {
             let at = if at_probe { &self.probe } else { &self.states };
             let (x, y, th) = (at.x[k], at.y[k], at.th[k]);
-            let (est, f) = if use_cache {
+            let (est, f) = if use_cache && self.estimate_cached {
+                (self.estimate_at[k], self.truth_at[k])
+            } else if use_cache {
                 (RankineVortex::sample_lanes(&self.estimate, x, y), self.truth_at[k])
             } else {
                 RankineVortex::pair_lanes(&self.estimate, &self.truth, x, y, self.shared)
