@@ -5,7 +5,7 @@
 //! ```text
 //! cargo run --release --locked -q -p env_core --example bench_segment -- \
 //!     [--seed S] [--rho RHO] [--radius R] [--repeats K] [--generic-steps G] \
-//!     [--planner-seed P] [--planner-repeats J] [--no-record] [--out PATH]
+//!     [--planner-seed P] [--planner-repeats J] [--planner-threads 1,2] [--no-record] [--out PATH]
 //! ```
 //!
 //! # The segment
@@ -86,6 +86,11 @@ struct Args {
     /// Timed repeats of the planner sweep per pool size (after one warm-up each).
     #[arg(long, default_value_t = 5)]
     planner_repeats: usize,
+    /// Pool sizes the planner sweep is timed on, comma-separated (one pool each). `1` alone,
+    /// with `RAYON_NUM_THREADS=1`, makes an instruction count under callgrind repeatable (no
+    /// idle worker spinning).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    planner_threads: Vec<usize>,
     /// Do not record noise, trajectory, MAP indices and posterior in the output.
     #[arg(long = "no-record", action = clap::ArgAction::SetFalse)]
     record: bool,
@@ -385,7 +390,7 @@ fn planner_sweep(args: &Args) -> Result<Value, String> {
         Ok((grams, best))
     };
     let mut timings = serde_json::Map::new();
-    for threads in [1usize, 2] {
+    for &threads in &args.planner_threads {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| e.to_string())?;
         let mut ms = Vec::new();
         for rep in 0..args.planner_repeats + 1 {

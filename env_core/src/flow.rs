@@ -311,8 +311,8 @@ impl RankineVortex {
 
     /// Eqs. (7)-(8) as `f = s · (−y, x)` for the prepared parameters `p`, one lane or
     /// several ([`crate::lanes`]): `s = v_max / r_max` inside the core,
-    /// `s = v_max (ρ / r_max)^(−μ) / ρ` outside, the profile as
-    /// `exp(−μ (ln ρ − ln r_max))` ([`RankineLanes`]).
+    /// `s = v_max (ρ / r_max)^(−μ) / ρ` outside, as `v_max exp(−(μ (ln ρ − ln r_max) + ln ρ))`
+    /// ([`RankineLanes`]).
     #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn scale<T: Real>(p: &RankineLanes<T>, x: T, y: T) -> T {
         let rad2 = x * x + y * y;
@@ -440,35 +440,35 @@ impl RankineLanes<f64> {
     }
 }
 
-/// What a point outside the core shares between parameter vectors: `ln ‖r‖ = ½ ln ‖r‖²`
-/// and `1/‖r‖ = exp(−ln ‖r‖)` (no square root or division: the planner's lanes are bound by
-/// the divider; measured 4 % faster than `sqrt` and `1/x`).
+/// What a point outside the core shares between parameter vectors: `ln ρ = ½ ln ‖r‖²`,
+/// and `‖r‖²` itself for the Jacobian's `1/ρ²` (no square root: `ρ` itself is never
+/// needed).
 #[derive(Clone, Copy)]
 struct OuterPoint<T> {
-    inv_rad: T,
+    rad2: T,
     ln_rad: T,
 }
 
 impl<T: Real> OuterPoint<T> {
     #[cfg_attr(not(debug_assertions), inline(always))]
     fn new(rad2: T) -> Self {
-        let ln_rad = T::splat(0.5) * ln(rad2);
-        Self { inv_rad: exp(-ln_rad), ln_rad }
+        Self { rad2, ln_rad: T::splat(0.5) * ln(rad2) }
     }
-    /// Eq. (8)'s profile `(ρ / r_max)^(−μ) = exp(−μ (ln ρ − ln r_max))`.
+    /// Eq. (8)'s profile over the radius, one exponential for the profile and `1/ρ`
+    /// together: `(ρ / r_max)^(−μ) / ρ = exp(−(μ (ln ρ − ln r_max) + ln ρ))`.
     #[cfg_attr(not(debug_assertions), inline(always))]
     fn profile(&self, p: &RankineLanes<T>) -> T {
-        exp(-(p.mu * (self.ln_rad - p.ln_r)))
+        exp(-(p.mu * (self.ln_rad - p.ln_r) + self.ln_rad))
     }
-    /// `a = v_max · profile / ρ`.
+    /// `a = v_max · profile / ρ`, from [`OuterPoint::profile`].
     #[cfg_attr(not(debug_assertions), inline(always))]
     fn scale(&self, p: &RankineLanes<T>, profile: T) -> T {
-        p.v_max * profile * self.inv_rad
+        p.v_max * profile
     }
     #[cfg_attr(not(debug_assertions), inline(always))]
     fn sample(&self, p: &RankineLanes<T>, profile: T, x: T, y: T) -> Sample<T> {
         let a = self.scale(p, profile);
-        let k = p.mu1 * (self.inv_rad * self.inv_rad);
+        let k = p.mu1 / self.rad2;
         let one = T::splat(1.0);
         Sample {
             vx: -a * y,

@@ -2,8 +2,8 @@
 //! once for both.
 //!
 //! The closed loop (1) in the Rankine vortex evaluates, at every RK4 stage of every vehicle,
-//! the outer profile `(‖r‖/r_max)^(−μ) = exp(−μ ln(‖r‖/r_max))` (eqs. 7-8) and the heading
-//! `(cos θ, sin θ)`. [`Real`] is either one `f64` or four lanes [`F4`]; [`exp`], [`ln`],
+//! the outer profile over the radius `(‖r‖/r_max)^(−μ) / ‖r‖ = exp(−μ ln(‖r‖/r_max) − ln ‖r‖)`
+//! (eqs. 7-8) and the heading `(cos θ, sin θ)`. [`Real`] is either one `f64` or four lanes [`F4`]; [`exp`], [`ln`],
 //! [`sin_cos`] and the closed-loop formulas built on them are generic over it. They use
 //! only operations that IEEE 754 rounds correctly lane by lane (`+ − × ÷ √`, comparisons,
 //! exact bit moves) and never a fused multiply-add (Rust does not contract `a * b + c`), so

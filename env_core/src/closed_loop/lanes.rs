@@ -360,8 +360,8 @@ impl<'a, const W: usize> LaneLoops<'a, W> {
         let n = self.states.x.len();
         let use_cache = !at_probe && self.cached;
         let max_flow = self.dynamics.max_estimated_flow;
+        let at = if at_probe { &self.probe } else { &self.states };
         for k in 0..n {
-            let at = if at_probe { &self.probe } else { &self.states };
             let (x, y, th) = (at.x[k], at.y[k], at.th[k]);
             let (est, f) = if use_cache && self.estimate_cached {
                 (self.estimate_at[k], self.truth_at[k])
