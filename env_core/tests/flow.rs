@@ -81,3 +81,42 @@ fn jacobian_jumps_at_r_max() {
     let r_out = RankineVortex.sample(&omega, on_circle(30.0 + 1e-9, 0.3)).jacobian;
     assert!((r_in - r_out).norm() > 1e-3);
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(4096))]
+
+    /// Eqs. (7)-(8) as written, `f = v_max (ρ/r_max)^(−μ) t̂` outside the core with `powf`,
+    /// and the Jacobian `a [[k x y, −1 + k y²], [1 − k x², −k x y]]`, `a = v_max (ρ/r_max)^(−μ)/ρ`,
+    /// `k = (μ + 1)/ρ²`: the model's sample (one exponential of `−(μ (ln ρ − ln r_max) + ln ρ)`
+    /// and a division by `ρ²`) agrees to a few ulps of the field's scale, far out too.
+    #[test]
+    fn sample_matches_the_textbook_formulas(
+        r_max in 1.0f64..100.0,
+        v_max in 0.0f64..1.0,
+        mu in 0.0f64..5.0,
+        q in 0.0f64..30.0,
+        angle in -3.2f64..3.2,
+    ) {
+        let omega = [r_max, v_max, mu];
+        let rad = r_max * q;
+        let r = on_circle(rad, angle);
+        let got = RankineVortex.sample(&omega, r);
+        let rho = r.norm();
+        let (a, k) = if rho <= r_max {
+            (v_max / r_max, 0.0)
+        } else {
+            (v_max * (rho / r_max).powf(-mu) / rho, (mu + 1.0) / (rho * rho))
+        };
+        let (x, y) = (r.x, r.y);
+        let want_v = Vec2::new(-a * y, a * x);
+        let want_j = [a * k * x * y, a * (k * y * y - 1.0), a * (1.0 - k * x * x), -a * k * x * y];
+        let got_j = [got.jacobian[(0, 0)], got.jacobian[(0, 1)], got.jacobian[(1, 0)], got.jacobian[(1, 1)]];
+        // Relative to the speed and to `a (1 + k ρ²)`, the Jacobian's scale.
+        let scale_v = (a * rho).max(f64::MIN_POSITIVE);
+        let scale_j = (a * (1.0 + k * rho * rho)).max(f64::MIN_POSITIVE);
+        proptest::prop_assert!((got.velocity - want_v).norm() <= 1e-13 * scale_v, "{:?} vs {:?}", got.velocity, want_v);
+        for (g, w) in got_j.iter().zip(want_j) {
+            proptest::prop_assert!((g - w).abs() <= 1e-13 * scale_j, "{got_j:?} vs {want_j:?}");
+        }
+    }
+}
