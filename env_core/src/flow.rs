@@ -321,7 +321,7 @@ impl RankineVortex {
             return p.core;
         }
         let outer = OuterPoint::new(rad2);
-        T::select(inside, p.core, outer.scale(p, outer.profile(p)))
+        T::select(inside, p.core, outer.scale(p, outer.profile_over_rad(p)))
     }
 
     /// Velocity and Jacobian of eqs. (7)-(8) for the prepared parameters `p`, one lane or
@@ -337,12 +337,12 @@ impl RankineVortex {
             return core;
         }
         let outer = OuterPoint::new(rad2);
-        core.select(inside, outer.sample(p, outer.profile(p), x, y))
+        core.select(inside, outer.sample(p, outer.profile_over_rad(p), x, y))
     }
 
     /// `(sample of a, velocity of b)` at one point, one lane or several: the closed loop's
-    /// per-vehicle pair (estimate, truth), sharing `‖r‖`, `1/‖r‖` and `ln ‖r‖`, and the
-    /// profile itself when `a` and `b` have the same `r_max` and `μ` in every lane.
+    /// per-vehicle pair (estimate, truth), sharing `‖r‖²` and `ln ‖r‖`, and the profile
+    /// over the radius itself when `a` and `b` have the same `r_max` and `μ` in every lane.
     /// Bit-identical to [`RankineVortex::sample_lanes`] and [`RankineVortex::scale`] called
     /// apart.
     #[cfg_attr(not(debug_assertions), inline(always))]
@@ -360,15 +360,15 @@ impl RankineVortex {
             return (core, [-b.core * y, b.core * x]);
         }
         let outer = OuterPoint::new(rad2);
-        let pw_a = outer.profile(a);
-        let pw_b = if shared { pw_a } else { outer.profile(b) };
+        let pw_a = outer.profile_over_rad(a);
+        let pw_b = if shared { pw_a } else { outer.profile_over_rad(b) };
         let sample = core.select(in_a, outer.sample(a, pw_a, x, y));
         let s = T::select(in_b, b.core, outer.scale(b, pw_b));
         (sample, [-s * y, s * x])
     }
 
-    /// Whether parameter vectors `a` and `b` share `r_max` and `μ`, hence the profile
-    /// `(ρ / r_max)^(−μ)` at every point ([`RankineVortex::pair_lanes`]'s `shared`).
+    /// Whether parameter vectors `a` and `b` share `r_max` and `μ`, hence the profile over
+    /// the radius `(ρ / r_max)^(−μ) / ρ` at every point ([`RankineVortex::pair_lanes`]'s `shared`).
     pub fn shares_profile(a: &[f64], b: &[f64]) -> bool {
         a[0] == b[0] && a[2] == b[2]
     }
@@ -455,19 +455,20 @@ impl<T: Real> OuterPoint<T> {
         Self { rad2, ln_rad: T::splat(0.5) * ln(rad2) }
     }
     /// Eq. (8)'s profile over the radius, one exponential for the profile and `1/ρ`
-    /// together: `(ρ / r_max)^(−μ) / ρ = exp(−(μ (ln ρ − ln r_max) + ln ρ))`.
+    /// together: `(ρ / r_max)^(−μ) / ρ = exp(−(μ (ln ρ − ln r_max) + ln ρ))`. (The
+    /// exponential's clamp at −708 binds only where `μ ln(ρ / r_max) + ln ρ > 708`.)
     #[cfg_attr(not(debug_assertions), inline(always))]
-    fn profile(&self, p: &RankineLanes<T>) -> T {
+    fn profile_over_rad(&self, p: &RankineLanes<T>) -> T {
         exp(-(p.mu * (self.ln_rad - p.ln_r) + self.ln_rad))
     }
-    /// `a = v_max · profile / ρ`, from [`OuterPoint::profile`].
+    /// `a = v_max · (ρ / r_max)^(−μ) / ρ`, from [`OuterPoint::profile_over_rad`]'s value `q`.
     #[cfg_attr(not(debug_assertions), inline(always))]
-    fn scale(&self, p: &RankineLanes<T>, profile: T) -> T {
-        p.v_max * profile
+    fn scale(&self, p: &RankineLanes<T>, q: T) -> T {
+        p.v_max * q
     }
     #[cfg_attr(not(debug_assertions), inline(always))]
-    fn sample(&self, p: &RankineLanes<T>, profile: T, x: T, y: T) -> Sample<T> {
-        let a = self.scale(p, profile);
+    fn sample(&self, p: &RankineLanes<T>, q: T, x: T, y: T) -> Sample<T> {
+        let a = self.scale(p, q);
         let k = p.mu1 / self.rad2;
         let one = T::splat(1.0);
         Sample {
@@ -505,8 +506,8 @@ impl FlowModel for RankineVortex {
 
     /// The estimate's sample and the truth's velocity at one point
     /// ([`RankineVortex::pair_lanes`]): when `a` and `b` share `r_max` and `μ` (the
-    /// estimate on the truth's node; the gramian's `v_max ± ε` runs) the profile
-    /// `(ρ / r_max)^(−μ)` is computed once; the results are those of the separate calls,
+    /// estimate on the truth's node; the gramian's `v_max ± ε` runs) the profile over the
+    /// radius `(ρ / r_max)^(−μ) / ρ` is computed once; the results are those of the separate calls,
     /// bit for bit (same operations on the same values).
     #[inline]
     fn sample_and_velocity(&self, a: &[f64], b: &[f64], r: Vec2) -> (FlowSample, Vec2) {

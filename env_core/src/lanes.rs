@@ -2,8 +2,9 @@
 //! once for both.
 //!
 //! The closed loop (1) in the Rankine vortex evaluates, at every RK4 stage of every vehicle,
-//! the outer profile over the radius `(‖r‖/r_max)^(−μ) / ‖r‖ = exp(−μ ln(‖r‖/r_max) − ln ‖r‖)`
-//! (eqs. 7-8) and the heading `(cos θ, sin θ)`. [`Real`] is either one `f64` or four lanes [`F4`]; [`exp`], [`ln`],
+//! the outer profile over the radius,
+//! `(‖r‖/r_max)^(−μ) / ‖r‖ = exp(−μ ln(‖r‖/r_max) − ln ‖r‖)` (eqs. 7-8), and the heading
+//! `(cos θ, sin θ)`. [`Real`] is either one `f64` or four lanes [`F4`]; [`exp`], [`ln`],
 //! [`sin_cos`] and the closed-loop formulas built on them are generic over it. They use
 //! only operations that IEEE 754 rounds correctly lane by lane (`+ − × ÷ √`, comparisons,
 //! exact bit moves) and never a fused multiply-add (Rust does not contract `a * b + c`), so
@@ -296,8 +297,8 @@ const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
 /// `e^r = 1 + r + r² P(r)` with `P` the degree-11 Taylor polynomial of `(e^r − 1 − r)/r²`,
 /// evaluated by Estrin's scheme (no division, short dependency chains: the closed loop is
 /// bound by them), times `2^k` from the exponent bits. Arguments are clamped to
-/// `[−708, 709]` (results stay normal; the closed loop's are ≤ 0 and far above −708). At
-/// most 1 ulp from libm's `exp` (tests).
+/// `[−708, 709]` (results stay normal; the closed loop's are at most `−ln ‖r‖` outside
+/// the core and far above −708). At most 1 ulp from libm's `exp` (tests).
 #[cfg_attr(not(debug_assertions), inline(always))]
 pub fn exp<T: Real>(x: T) -> T {
     /// `1/n!` for `n = 2, 3, …, 13`.
@@ -333,8 +334,8 @@ pub fn exp<T: Real>(x: T) -> T {
 /// `ln x` for positive normal `x` (fdlibm `e_log.c` without branches): `x = 2^e m`,
 /// `m ∈ [√½, √2)`, `f = m − 1`, `s = f / (2 + f)`, `ln m = f − ½f² + s(½f² + R(s²))` with
 /// fdlibm's degree-14 minimax `R`. Zero, negative, subnormal and non-finite inputs give
-/// unspecified values (the closed loop calls it with `‖r‖ / r_max > 1`). At most 1 ulp from
-/// libm's `ln` (tests).
+/// unspecified values (the closed loop calls it with `‖r‖²` outside the core and with
+/// `r_max`). At most 1 ulp from libm's `ln` (tests).
 #[cfg_attr(not(debug_assertions), inline(always))]
 pub fn ln<T: Real>(x: T) -> T {
     const LG1: f64 = 6.666_666_666_666_735_130e-01;

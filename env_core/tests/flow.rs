@@ -88,7 +88,8 @@ proptest::proptest! {
     /// Eqs. (7)-(8) as written, `f = v_max (ρ/r_max)^(−μ) t̂` outside the core with `powf`,
     /// and the Jacobian `a [[k x y, −1 + k y²], [1 − k x², −k x y]]`, `a = v_max (ρ/r_max)^(−μ)/ρ`,
     /// `k = (μ + 1)/ρ²`: the model's sample (one exponential of `−(μ (ln ρ − ln r_max) + ln ρ)`
-    /// and a division by `ρ²`) agrees to a few ulps of the field's scale, far out too.
+    /// and a division by `ρ²`) agrees within 1e-13 of the field's scale, far out too (the
+    /// two roundings differ by ~1e-15).
     #[test]
     fn sample_matches_the_textbook_formulas(
         r_max in 1.0f64..100.0,
