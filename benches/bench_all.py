@@ -224,6 +224,10 @@ def main() -> int:
                                             "speedup_min_median_max"))  # fmt: skip
             parts.append(f"{label}: one thread {f3(one, 1, '.0f')} ms, two threads {f3(two, 1, '.0f')} ms, "
                          f"speed-up {f3(sp, 1, '.2f')}×")  # fmt: skip
+        for side, pl in pr.get("placement", {}).items():
+            parts.append(f"two-worker job after the caller worked alone, {side}: {f3(pl['after_lone_work_ms_min_median_max'], 1, '.1f')} ms "
+                         f"(after a job {f3(pl['after_job_ms_min_median_max'], 1, '.1f')} ms), all on one CPU in "
+                         f"{pl['trials_on_one_cpu']} of {pl['trials']} trials")  # fmt: skip
         print(f"Host probe {when} (`examples/host_probe.rs`; a steady one-thread time and 2× on quiet "
               f"dedicated cores): {'; '.join(parts)}.")  # fmt: skip
     print()

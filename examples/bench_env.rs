@@ -25,7 +25,7 @@
 //!   env step of pair `i` over the main batch's, reported as min–median–max.
 
 use clap::Parser;
-use env_core::batch::{AutoReset, Batch};
+use env_core::batch::{AutoReset, Batch, PinThreads};
 use env_core::config::with_overrides;
 use env_core::env::{Env, EnvConfig};
 use serde_json::{Value, json};
@@ -58,6 +58,9 @@ struct Args {
     /// Threads of the batch's pool (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Pinning of the batch's pool workers: `auto`, `on` or `off` (`env_core::batch::PinThreads`)
+    #[arg(long, default_value = "auto", value_parser = parse_pin)]
+    pin: PinThreads,
     /// With `--batch K`: also a batch of `K0` envs, timed in alternation with it (0: none).
     #[arg(long, default_value_t = 0)]
     pair: usize,
@@ -147,6 +150,14 @@ impl BatchBufs {
 
 /// A batch: calls until `steps` env steps are timed; a call where every env only resets
 /// (next-step autoreset after all ended) runs with the clock stopped.
+fn parse_pin(s: &str) -> Result<PinThreads, String> {
+    PinThreads::NAMES
+        .iter()
+        .find(|(n, _)| *n == s)
+        .map(|(_, p)| *p)
+        .ok_or_else(|| format!("`{s}`: allowed `auto`, `on`, `off`"))
+}
+
 fn run_batch(batch: &mut Batch, bufs: &mut BatchBufs, steps: usize) -> Result<Repeat, String> {
     let n = batch.len();
     let (mut elapsed, mut done, mut resets) = (Duration::ZERO, 0, 0);
@@ -172,8 +183,8 @@ fn per_step_us(repeats: &[Repeat]) -> Vec<f64> {
 
 /// A batch of `n` envs of `cfg`, reset with `--seed` and stepped `--warmup` steps per env.
 fn warm_batch(cfg: &EnvConfig, args: &Args, n: usize) -> Result<(Batch, BatchBufs), String> {
-    let mut batch =
-        Batch::uniform(cfg.clone(), n, args.threads, AutoReset::NextStep).map_err(|e| e.to_string())?;
+    let mut batch = Batch::with_pinning(vec![cfg.clone(); n], args.threads, AutoReset::NextStep, args.pin)
+        .map_err(|e| e.to_string())?;
     let mut bufs = BatchBufs {
         actions: (0..n).flat_map(|_| args.action).collect(),
         obs: vec![0.0; n * batch.obs_dim()],
@@ -199,9 +210,9 @@ fn run(args: &Args) -> Result<Value, String> {
     let cells: usize = cfg.filter.grid.axes.iter().map(|a| a.n).product();
     let mut repeats: Vec<Repeat> = Vec::with_capacity(args.repeats);
     let mut pair: Vec<Repeat> = Vec::new();
-    let threads;
+    let (threads, pinned);
     if args.batch == 0 {
-        threads = 1;
+        (threads, pinned) = (1, 0);
         let mut env = Env::new(cfg).map_err(|e| e.to_string())?;
         let mut obs = vec![0.0; env.obs_dim()];
         env.reset(Some(args.seed), &mut obs).map_err(|e| e.to_string())?;
@@ -213,7 +224,7 @@ fn run(args: &Args) -> Result<Value, String> {
         }
     } else {
         let (mut batch, mut bufs) = warm_batch(&cfg, args, args.batch)?;
-        threads = batch.threads();
+        (threads, pinned) = (batch.threads(), batch.pinned_threads());
         let mut other = match args.pair {
             0 => None,
             k0 => Some(warm_batch(&cfg, args, k0)?),
@@ -257,6 +268,7 @@ fn run(args: &Args) -> Result<Value, String> {
         "overrides": args.overrides,
         "batch": args.batch,
         "threads": threads,
+        "pinned_threads": pinned,
         "seed": args.seed,
         "action": args.action,
         "decisions_per_episode": decisions,

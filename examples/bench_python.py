@@ -226,6 +226,7 @@ def vec_pair_python(n: int, overrides: dict[str, Any], pairs: int, threads: int)
             us[k].append(sides[k][1].run(calls) * 1e6 / (calls * k))
     out = speedup_stats(us[1], us[n])
     out["py_threads"] = sides[n][0].unwrapped.core.threads
+    out["py_pinned_threads"] = sides[n][0].unwrapped.core.pinned_threads
     for venv, _ in sides.values():
         venv.close()
     return out

@@ -14,8 +14,19 @@
 //! throughput figures and the multi-thread speed-ups of every benchmark run at that moment.
 //! A host whose neighbours load the shared caches or memory slows the cache-bound loop (and
 //! the filter, whose accumulators are read every dt) while the arithmetic one keeps its time.
+//!
+//! `placement`: where the OS runs a two-worker rayon pool's job right after the calling
+//! thread has worked alone (as a training loop does between rollouts): the main thread runs
+//! the arithmetic loop for `2 × iters` rounds, then a job of four tasks of `iters / 16`
+//! rounds each goes to the pool; per trial the job's time and, on Linux, whether all four
+//! tasks ended on one CPU (`/proc/thread-self/stat`). Once with the workers left to the OS,
+//! once pinned one per CPU as a `Batch` pins them (`env_core::batch::PinThreads`), trials
+//! alternating; `after_job_ms` is the same job right after another job (both workers warm).
+//!
 //! `make bench` runs this probe before and after its figures and records both.
 
+use env_core::batch::PinThreads;
+use rayon::prelude::*;
 use serde_json::json;
 use std::hint::black_box;
 use std::time::Instant;
@@ -105,6 +116,72 @@ fn min_median_max(xs: &[f64]) -> [f64; 3] {
     [v[0], mid, v[n - 1]]
 }
 
+/// The CPU the calling thread runs on (Linux: field 39 of `/proc/thread-self/stat`).
+fn current_cpu() -> Option<usize> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    // Fields after the command name (in parentheses, which may hold spaces): state is field 3.
+    stat[stat.rfind(')')? + 2..].split(' ').nth(36)?.parse().ok()
+}
+
+/// A pool of two workers, pinned one per CPU of the mask (`PinThreads::On`) or not.
+fn pool_of_two(pin: bool) -> rayon::ThreadPool {
+    let mask: Vec<usize> = core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect();
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .start_handler(move |i| {
+            if let Some(id) = pin.then(|| PinThreads::On.cpu(i, 2, &mask)).flatten() {
+                core_affinity::set_for_current(core_affinity::CoreId { id });
+            }
+        })
+        .build()
+        .expect("a pool of two threads")
+}
+
+/// Milliseconds of a job of four equal tasks on `pool`, and whether they all ended on one CPU.
+fn job(pool: &rayon::ThreadPool, iters: u64) -> (f64, Option<bool>) {
+    let t0 = Instant::now();
+    let cpus: Vec<Option<usize>> = pool.install(|| {
+        (0..4)
+            .into_par_iter()
+            .map(|_| {
+                black_box(work(black_box(iters / 16)));
+                current_cpu()
+            })
+            .collect()
+    });
+    let ms = t0.elapsed().as_secs_f64() * 1e3;
+    let one_cpu = cpus.iter().all(Option::is_some).then(|| cpus.iter().all(|c| *c == cpus[0]));
+    (ms, one_cpu)
+}
+
+/// The placement probe (module docs): `trials` per pool, alternating.
+fn placement(trials: usize, iters: u64) -> serde_json::Value {
+    let pools = [("unpinned", pool_of_two(false)), ("pinned", pool_of_two(true))];
+    let mut out = json!({});
+    let mut rec: Vec<(Vec<f64>, usize, Vec<f64>)> = vec![(Vec::new(), 0, Vec::new()); 2];
+    for t in 0..trials {
+        for k in [t % 2, 1 - t % 2] {
+            let pool = &pools[k].1;
+            job(pool, iters);
+            rec[k].2.push(job(pool, iters).0); // right after a job
+            black_box(work(black_box(2 * iters))); // the calling thread alone
+            let (ms, one_cpu) = job(pool, iters);
+            rec[k].0.push(ms);
+            rec[k].1 += usize::from(one_cpu == Some(true));
+        }
+    }
+    for (k, (name, _)) in pools.iter().enumerate() {
+        out[*name] = json!({
+            "after_lone_work_ms": rec[k].0,
+            "after_lone_work_ms_min_median_max": min_median_max(&rec[k].0),
+            "after_job_ms_min_median_max": min_median_max(&rec[k].2),
+            "trials_on_one_cpu": rec[k].1,
+            "trials": trials,
+        });
+    }
+    out
+}
+
 fn main() {
     let mut rounds = 5usize;
     let mut iters = 5_000_000u64;
@@ -135,5 +212,6 @@ fn main() {
     v["cache"] = cache;
     v["cache"]["loads"] = json!(loads);
     v["cache"]["buffer_bytes"] = json!(CHASE_LEN * 4);
+    v["placement"] = placement(4 * rounds, iters);
     println!("{v}");
 }

@@ -34,6 +34,15 @@
 //! [`Batch::step`]), steps on the calling thread. The results are the same either way
 //! (each env is independent); only the speed differs.
 //!
+//! The pool's workers are pinned to distinct CPUs ([`PinThreads`], default `Auto`: when the
+//! pool has one worker per CPU the process may run on). Left to itself the OS may wake both
+//! workers of a call on one CPU and keep them there for the whole call after the calling
+//! thread has worked alone (a training loop between rollouts; the one-env side of a paired
+//! benchmark). Measured by the placement probe of `examples/host_probe.rs` on the README's
+//! 2-vCPU VM: a job of four ~1.5 ms tasks right after ~50 ms of the caller alone ran with
+//! all four tasks on one CPU in 12 of 20 trials, 6.2 ms (median) against 3.2 ms right after
+//! another job; pinned, in none of 20, 3.4 ms.
+//!
 //! # Seeding
 //! [`Batch::reset`] with seed `s` seeds env `i` with `s + i`; [`Batch::reset_envs`] takes
 //! one seed (or none) per env. Autoresets continue each env's own stream, so env `i`
@@ -68,6 +77,43 @@ pub enum AutoReset {
     /// Never: the caller resets ended envs with [`Batch::reset_envs`] (Gymnasium's
     /// `DISABLED`).
     Disabled,
+}
+
+/// Whether a batch's pool workers are each pinned to one CPU (module docs, Threads).
+/// Pinning is a placement hint only: results are the same either way, and a CPU the OS
+/// refuses leaves that worker unpinned ([`Batch::pinned_threads`] counts the pinned ones).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum PinThreads {
+    /// Pin worker `i` to the `i`-th CPU of the creating thread's affinity mask when the
+    /// pool has exactly one worker per CPU of that mask and more than one (default): the
+    /// pool then owns the machine (or the CPUs it was given), and the OS gains nothing
+    /// by moving its workers. A pool smaller than the mask (several processes or pools
+    /// sharing the CPUs, a container's CPU quota below its mask) is left to the OS.
+    #[default]
+    Auto,
+    /// Pin worker `i` to CPU `i mod m` of the `m` CPUs of the mask, whatever the counts.
+    On,
+    /// Leave every worker to the OS.
+    Off,
+}
+
+impl PinThreads {
+    /// Every mode, by the name of its serde form (the Python `pin_threads` values).
+    pub const NAMES: [(&'static str, PinThreads); 3] =
+        [("auto", PinThreads::Auto), ("on", PinThreads::On), ("off", PinThreads::Off)];
+
+    /// The CPU worker `worker` of a pool of `threads` workers is pinned to (`None`: left
+    /// to the OS), given the creating thread's affinity mask `mask` (its CPUs' ids).
+    pub fn cpu(self, worker: usize, threads: usize, mask: &[usize]) -> Option<usize> {
+        let pin = match self {
+            PinThreads::Auto => threads > 1 && threads == mask.len(),
+            PinThreads::On => !mask.is_empty(),
+            PinThreads::Off => false,
+        };
+        pin.then(|| mask[worker % mask.len()])
+    }
 }
 
 /// One env's part of [`Batch::step`], with the autoreset of `mode`.
@@ -141,6 +187,8 @@ pub struct Batch {
     action_dim: usize,
     autoreset: AutoReset,
     pool: rayon::ThreadPool,
+    /// Workers pinned to a CPU ([`PinThreads`]).
+    pinned: usize,
     /// Running estimate of one env step's CPU time (s), from the last calls of
     /// [`Batch::step`]; `None` before the first one (which uses the pool).
     step_cost: Option<f64>,
@@ -151,6 +199,7 @@ impl std::fmt::Debug for Batch {
         f.debug_struct("Batch")
             .field("n_envs", &self.envs.len())
             .field("threads", &self.pool.current_num_threads())
+            .field("pinned_threads", &self.pinned)
             .field("autoreset", &self.autoreset)
             .finish()
     }
@@ -167,10 +216,20 @@ fn envs_cfg_eq(envs: &[Env], k: usize, cfg: &EnvConfig) -> bool {
 }
 
 impl Batch {
-    /// A batch of one env per config, on a pool of `threads` threads (0: one per core).
-    /// Every config is validated (errors are prefixed `envs[i]`); all must give the same
-    /// observation length.
+    /// A batch of one env per config, on a pool of `threads` threads (0: one per core),
+    /// its workers pinned by [`PinThreads::Auto`]. Every config is validated (errors are
+    /// prefixed `envs[i]`); all must give the same observation length.
     pub fn new(configs: Vec<EnvConfig>, threads: usize, autoreset: AutoReset) -> Result<Self> {
+        Self::with_pinning(configs, threads, autoreset, PinThreads::Auto)
+    }
+
+    /// [`Batch::new`] with the workers pinned by `pin`.
+    pub fn with_pinning(
+        configs: Vec<EnvConfig>,
+        threads: usize,
+        autoreset: AutoReset,
+        pin: PinThreads,
+    ) -> Result<Self> {
         if configs.is_empty() {
             return Err(Error::config("num_envs", 0, "at least 1"));
         }
@@ -208,10 +267,7 @@ impl Batch {
         if threads > MAX_THREADS {
             return Err(Error::config("threads", threads, format!("[0, {MAX_THREADS}] (0: one per core)")));
         }
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| Error::config("threads", threads, format!("a thread count the OS allows ({e})")))?;
+        let (pool, pinned) = build_pool(threads, pin)?;
         let n = envs.len();
         Ok(Self {
             envs,
@@ -221,6 +277,7 @@ impl Batch {
             action_dim,
             autoreset,
             pool,
+            pinned,
             step_cost: None,
         })
     }
@@ -260,6 +317,10 @@ impl Batch {
     /// Threads of the pool.
     pub fn threads(&self) -> usize {
         self.pool.current_num_threads()
+    }
+    /// Workers of the pool pinned to a CPU ([`PinThreads`]; 0 when none is).
+    pub fn pinned_threads(&self) -> usize {
+        self.pinned
     }
     /// The envs.
     pub fn envs(&self) -> &[Env] {
@@ -486,4 +547,30 @@ impl Batch {
             ))
         }
     }
+}
+
+/// The batch's pool of `threads` workers (0: one per core), each pinned by `pin` at its
+/// start, and how many were pinned (every worker has started when this returns).
+fn build_pool(threads: usize, pin: PinThreads) -> Result<(rayon::ThreadPool, usize)> {
+    // The mask of the creating thread: the CPUs the process (or this thread) may run on.
+    let mask: Vec<usize> = core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect();
+    let pinned = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let counter = pinned.clone();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .start_handler(move |i| {
+            // In the worker: `current_num_threads` is its pool's size (`threads`, or the
+            // one per core that 0 asks for).
+            if let Some(id) = pin.cpu(i, rayon::current_num_threads(), &mask) {
+                if core_affinity::set_for_current(core_affinity::CoreId { id }) {
+                    counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+        })
+        .build()
+        .map_err(|e| Error::config("threads", threads, format!("a thread count the OS allows ({e})")))?;
+    // Each worker runs its start handler before it takes a job: once every worker has run
+    // one, the count is final.
+    pool.broadcast(|_| ());
+    Ok((pool, pinned.load(std::sync::atomic::Ordering::Relaxed)))
 }

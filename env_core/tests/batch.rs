@@ -2,7 +2,7 @@
 //! modes; per-env configs; bad actions.
 
 use env_core::Error;
-use env_core::batch::{AutoReset, Batch};
+use env_core::batch::{AutoReset, Batch, PinThreads};
 use env_core::env::{Env, EnvConfig, RewardKind};
 
 /// Short episodes (3 decisions) so a run of 8 steps crosses two autoresets.
@@ -59,14 +59,16 @@ fn env_i_of_a_batch_equals_a_lone_env_seeded_s_plus_i() {
     ];
     let steps = 8;
     let seed = 100;
-    // threads = 1 steps on the calling thread, 2 on the pool: both must agree bit for bit.
-    for (mode, threads) in [
-        (AutoReset::NextStep, 2),
-        (AutoReset::SameStep, 2),
-        (AutoReset::SameStep, 1),
-        (AutoReset::NextStep, 1),
+    // threads = 1 steps on the calling thread, 2 on the pool, pinned or not: all must agree
+    // bit for bit.
+    for (mode, threads, pin) in [
+        (AutoReset::NextStep, 2, PinThreads::Off),
+        (AutoReset::SameStep, 2, PinThreads::On),
+        (AutoReset::SameStep, 1, PinThreads::Auto),
+        (AutoReset::NextStep, 1, PinThreads::Off),
+        (AutoReset::NextStep, 2, PinThreads::On),
     ] {
-        let mut batch = Batch::new(configs.clone(), threads, mode).unwrap();
+        let mut batch = Batch::with_pinning(configs.clone(), threads, mode, pin).unwrap();
         let (n, d) = (batch.len(), batch.obs_dim());
         let mut obs = vec![0.0; n * d];
         let (mut rew, mut term, mut trunc) = (vec![0.0; n], vec![false; n], vec![false; n]);
@@ -199,4 +201,46 @@ fn stepping_fits_in_the_default_stack_of_a_spawned_thread() {
     };
     let spawned = std::thread::Builder::new().stack_size(2 << 20).spawn(run).unwrap();
     assert!(spawned.join().expect("the stepping thread ended normally"));
+}
+
+#[test]
+fn pin_threads_pins_a_pool_of_one_worker_per_cpu_of_the_mask() {
+    let mask = [3, 5, 8];
+    let cpus = |pin: PinThreads, threads: usize| -> Vec<Option<usize>> {
+        (0..threads).map(|i| pin.cpu(i, threads, &mask)).collect()
+    };
+    assert_eq!(cpus(PinThreads::Auto, 3), [Some(3), Some(5), Some(8)]);
+    // A pool smaller or larger than the mask, or of one worker, is left to the OS.
+    assert_eq!(cpus(PinThreads::Auto, 2), [None, None]);
+    assert_eq!(cpus(PinThreads::Auto, 4), [None; 4]);
+    assert_eq!(PinThreads::Auto.cpu(0, 1, &[7]), None);
+    assert_eq!(cpus(PinThreads::On, 4), [Some(3), Some(5), Some(8), Some(3)]);
+    assert_eq!(cpus(PinThreads::Off, 3), [None; 3]);
+    // No mask (an OS without affinity calls): nothing pinned, whatever the mode.
+    assert_eq!(PinThreads::On.cpu(0, 2, &[]), None);
+    assert_eq!(PinThreads::default(), PinThreads::Auto);
+    for (name, pin) in PinThreads::NAMES {
+        assert_eq!(serde_json::to_string(&pin).unwrap(), format!("\"{name}\""));
+    }
+}
+
+/// On Linux a thread may pin itself to any CPU of its own mask: `On` pins every worker,
+/// `Off` none, and `Auto` exactly when the pool has one worker per CPU of the mask.
+#[test]
+#[cfg(target_os = "linux")]
+fn batch_workers_are_pinned_as_the_mode_says() {
+    let mask = core_affinity::get_core_ids().expect("sched_getaffinity");
+    let cfg = short(EnvConfig::paper());
+    let pinned = |threads: usize, pin: PinThreads| {
+        let b = Batch::with_pinning(vec![cfg.clone()], threads, AutoReset::NextStep, pin).unwrap();
+        (b.threads(), b.pinned_threads())
+    };
+    assert_eq!(pinned(3, PinThreads::On), (3, 3));
+    assert_eq!(pinned(2, PinThreads::Off), (2, 0));
+    let (threads, n) = pinned(mask.len(), PinThreads::Auto);
+    assert_eq!(n, if threads > 1 { threads } else { 0 }, "mask {mask:?}");
+    assert_eq!(pinned(mask.len() + 1, PinThreads::Auto), (mask.len() + 1, 0));
+    // `Batch::new` is `Auto`.
+    let b = Batch::new(vec![cfg.clone()], mask.len(), AutoReset::NextStep).unwrap();
+    assert_eq!(b.pinned_threads(), n);
 }

@@ -4,7 +4,7 @@
 use crate::config;
 use crate::env::Field;
 use crate::error::{VortexGymError, detached, to_py};
-use env_core::batch::{AutoReset, Batch};
+use env_core::batch::{AutoReset, Batch, PinThreads};
 use env_core::env::{ResetOptions, StepInfo};
 use numpy::{
     PyArray1, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray, PyReadwriteArray1, PyReadwriteArray2,
@@ -15,8 +15,11 @@ use pyo3::types::PyDict;
 
 /// A batch of environments (the Rust core of the vector envs).
 ///
-/// `Batch(configs, threads=0, autoreset="next_step")`: `configs` is a list of config JSON
-/// texts (one per env, e.g. from `Env.config_json()`); `threads = 0` uses one per core.
+/// `Batch(configs, threads=0, autoreset="next_step", pin_threads="auto")`: `configs` is a
+/// list of config JSON texts (one per env, e.g. from `Env.config_json()`); `threads = 0`
+/// uses one per core; `pin_threads` (`"auto"`, `"on"`, `"off"`) pins the pool's workers to
+/// CPUs (`env_core::batch::PinThreads`; `"auto"`: when the pool has one worker per CPU the
+/// process may run on).
 #[pyclass(name = "Batch", module = "vortex_gym._core")]
 pub struct PyBatch {
     pub(crate) inner: Batch,
@@ -67,8 +70,14 @@ fn infos_dict<'py>(py: Python<'py>, infos: &[&StepInfo]) -> PyResult<Bound<'py, 
 #[pymethods]
 impl PyBatch {
     #[new]
-    #[pyo3(signature = (configs, threads = 0, autoreset = "next_step"))]
-    fn new(py: Python<'_>, configs: Vec<String>, threads: usize, autoreset: &str) -> PyResult<Self> {
+    #[pyo3(signature = (configs, threads = 0, autoreset = "next_step", pin_threads = "auto"))]
+    fn new(
+        py: Python<'_>,
+        configs: Vec<String>,
+        threads: usize,
+        autoreset: &str,
+        pin_threads: &str,
+    ) -> PyResult<Self> {
         let mode = match autoreset {
             "next_step" => AutoReset::NextStep,
             "same_step" => AutoReset::SameStep,
@@ -81,8 +90,11 @@ impl PyBatch {
                 )));
             }
         };
+        let Some(&(_, pin)) = PinThreads::NAMES.iter().find(|(name, _)| *name == pin_threads) else {
+            return Err(to_py(env_core::Error::config("pin_threads", pin_threads, "`auto`, `on` or `off`")));
+        };
         let cfgs = configs.iter().map(|c| config::from_json(c)).collect::<PyResult<Vec<_>>>()?;
-        let inner = detached(py, move || Batch::new(cfgs, threads, mode))?;
+        let inner = detached(py, move || Batch::with_pinning(cfgs, threads, mode, pin))?;
         Ok(Self { inner })
     }
 
@@ -107,6 +119,12 @@ impl PyBatch {
     #[getter]
     fn threads(&self) -> usize {
         self.inner.threads()
+    }
+
+    /// Workers of the pool pinned to a CPU (0: none; see `pin_threads`).
+    #[getter]
+    fn pinned_threads(&self) -> usize {
+        self.inner.pinned_threads()
     }
 
     /// `"next_step"`, `"same_step"` or `"disabled"`.
@@ -256,9 +274,10 @@ impl PyBatch {
 
     fn __repr__(&self) -> String {
         format!(
-            "Batch(n_envs={}, threads={}, autoreset={:?})",
+            "Batch(n_envs={}, threads={}, pinned_threads={}, autoreset={:?})",
             self.inner.len(),
             self.inner.threads(),
+            self.inner.pinned_threads(),
             self.autoreset()
         )
     }

@@ -55,6 +55,17 @@ def test_huge_thread_counts_and_negative_threads_are_config_errors():
         vortex_gym.VortexVectorEnv(num_envs=1, threads=2**40)
 
 
+@pytest.mark.parametrize("pin", ["yes", "", None, 1])
+def test_bad_pin_threads_is_a_config_error_naming_it(pin):
+    from vortex_gym.sb3 import VortexVecEnv
+
+    for make in (vortex_gym.VortexVectorEnv, VortexVecEnv):
+        with pytest.raises(vortex_gym.ConfigError, match="pin_threads.*allowed 'auto', 'on' or 'off'"):
+            make(num_envs=1, pin_threads=pin)
+    with pytest.raises(vortex_gym.ConfigError, match="pin_threads"):  # the core's own check
+        vortex_gym._core.Batch([vortex_gym.VortexSamplingEnv().core.config_json()], 1, "next_step", "yes")
+
+
 def test_vector_info_masks_are_false_where_values_do_not_exist_yet():
     venv = gym.make_vec(
         "vortex_gym/VortexSampling-v0", 2, vectorization_mode="vector_entry_point", compute_xi_true=True

@@ -35,12 +35,18 @@ def single_traces(n, seed, acts, mode):
     return traces
 
 
-@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
-def test_make_vec_equals_single_envs(mode):
+@pytest.mark.parametrize(
+    ("mode", "pin"), [(AutoresetMode.NEXT_STEP, "auto"), (AutoresetMode.SAME_STEP, "on"), (AutoresetMode.NEXT_STEP, "off")]
+)
+def test_make_vec_equals_single_envs(mode, pin):
     n, steps, seed = 3, 5, 40
     acts = [actions(n, seed=t) for t in range(steps)]
-    venv = gym.make_vec(ID, n, vectorization_mode="vector_entry_point", autoreset_mode=mode, **SHORT)
+    venv = gym.make_vec(
+        ID, n, vectorization_mode="vector_entry_point", autoreset_mode=mode, threads=2, pin_threads=pin, **SHORT
+    )
     assert isinstance(venv, vortex_gym.VortexVectorEnv)
+    if pin != "auto":  # "auto" depends on the machine's CPUs (tested in Rust)
+        assert venv.core.pinned_threads == (2 if pin == "on" else 0)
     assert venv.metadata["autoreset_mode"] == mode
     obs, infos = venv.reset(seed=seed)
     assert obs.shape == (n, 33) and obs.dtype == np.float32

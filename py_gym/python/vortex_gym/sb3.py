@@ -57,7 +57,8 @@ class VortexVecEnv(_VecEnvPlumbing):
     envs. Keyword arguments are those of :class:`vortex_gym.VortexSamplingEnv` (``scenario``,
     ``config``, ``observation``: ``"vector"`` or ``"dict"`` — the marginal posteriors too, for
     SB3's ``MultiInputPolicy`` —, any ``EnvConfig`` field, e.g. ``action={"turn": "agent"}``)
-    plus ``threads`` (0 = one per core).
+    plus ``threads`` (0 = one per core) and ``pin_threads`` (``"auto"``, ``"on"``, ``"off"``, as
+    for :class:`vortex_gym.vector.VortexVectorEnv`).
     """
 
     def __init__(
@@ -67,10 +68,11 @@ class VortexVecEnv(_VecEnvPlumbing):
         threads: int = 0,
         config: str | None = None,
         observation: str = "vector",
+        pin_threads: str = "auto",
         **kwargs: Any,
     ):
         check_kwargs(kwargs, f"{type(self).__name__}.__init__")
-        self._buf = BatchBuffers(num_envs, scenario, config, threads, "same_step", kwargs, observation)
+        self._buf = BatchBuffers(num_envs, scenario, config, threads, "same_step", kwargs, observation, pin_threads)
         self.core = self._buf.core
         # Attributes the VecEnv API reads per env (get_attr / set_attr); needed by the base
         # constructor already (it reads "render_mode").

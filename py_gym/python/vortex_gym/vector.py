@@ -117,6 +117,7 @@ class BatchBuffers:
         autoreset: str,
         kwargs: dict[str, Any],
         observation: str = "vector",
+        pin_threads: str = "auto",
     ):
         if observation not in OBSERVATIONS:
             raise _core.ConfigError(f"invalid `observation` = {observation!r}: allowed 'vector' or 'dict'")
@@ -124,9 +125,11 @@ class BatchBuffers:
             raise _core.ConfigError(f"invalid `num_envs` = {num_envs!r}: allowed an integer in [1, 100000]")
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
             raise _core.ConfigError(f"invalid `threads` = {threads!r}: allowed an integer >= 0 (0: one per core)")
+        if not isinstance(pin_threads, str) or pin_threads not in ("auto", "on", "off"):
+            raise _core.ConfigError(f"invalid `pin_threads` = {pin_threads!r}: allowed 'auto', 'on' or 'off'")
         template = make_core_env(scenario, config, **kwargs)
         self.config_json = template.config_json()
-        self.core = _core.Batch([self.config_json] * int(num_envs), int(threads), autoreset)
+        self.core = _core.Batch([self.config_json] * int(num_envs), int(threads), autoreset, pin_threads)
         self.num_envs = int(num_envs)
         low, high = template.observation_bounds()
         self.observation_mode = observation
@@ -201,7 +204,9 @@ class VortexVectorEnv(gym.vector.VectorEnv):
     ``SAME_STEP``, which puts ``final_obs`` / ``final_info`` in the infos; or ``DISABLED``:
     stepping an ended env raises :class:`~vortex_gym.EpisodeError` before any env moves,
     reset the ended ones with ``reset(options={"reset_mask": terminated | truncated})``);
-    ``threads`` (Rust worker threads, 0 = one per core); ``copy``; ``scenario``, ``config``
+    ``threads`` (Rust worker threads, 0 = one per core); ``pin_threads`` (``"auto"``, the
+    default: each worker pinned to one CPU when there is one worker per CPU the process may
+    run on; ``"on"``; ``"off"``: left to the OS); ``copy``; ``scenario``, ``config``
     and any ``EnvConfig`` field, as for :class:`vortex_gym.VortexSamplingEnv`;
     ``observation`` (``"vector"``, default, or ``"dict"``: the single env's dict observation
     with the 1-D marginal posteriors, batched; for SB3's ``MultiInputPolicy``).
@@ -216,6 +221,7 @@ class VortexVectorEnv(gym.vector.VectorEnv):
         copy: bool = True,
         config: str | None = None,
         render_mode: str | None = None,
+        pin_threads: str = "auto",
         **kwargs: Any,
     ) -> None:
         check_kwargs(kwargs, f"{type(self).__name__}.__init__", extra=frozenset({"observation"}))
@@ -223,7 +229,7 @@ class VortexVectorEnv(gym.vector.VectorEnv):
             raise _core.ConfigError("invalid `render_mode` for the vector env: allowed None (render single envs)")
         observation = kwargs.pop("observation", "vector")
         mode = _mode_of(autoreset_mode)
-        self._buf = BatchBuffers(num_envs, scenario, config, threads, _MODES[mode], kwargs, observation)
+        self._buf = BatchBuffers(num_envs, scenario, config, threads, _MODES[mode], kwargs, observation, pin_threads)
         self.core = self._buf.core
         self.num_envs = self._buf.num_envs
         self.copy = copy
