@@ -61,7 +61,7 @@ examples-smoke: venv ## Run every example briefly and plot its output (into targ
 	$(CARGO) run $(PROFILE) --locked -p baselines --example rollout -- --policy planner --seeds 0..1 --out target/smoke/rollout.jsonl > /dev/null
 	$(CARGO) run $(PROFILE) --locked -p env_core --example bench_segment -- --repeats 1 --generic-steps 1 --planner-repeats 0 --out target/smoke/bench_segment.json > /dev/null
 	$(CARGO) run $(PROFILE) --locked -p env_core --example bench_env -- --steps 2 --warmup 0 --overrides '{"t_opt": 0.1, "t_final": 1000.0}' > /dev/null
-	$(CARGO) run $(PROFILE) --locked -p env_core --example bench_env -- --steps 2 --warmup 0 --repeats 2 --batch 2 --pair 1 --overrides '{"t_opt": 0.1, "t_final": 1000.0}' > /dev/null
+	$(CARGO) run $(PROFILE) --locked -p env_core --example bench_env -- --steps 2 --warmup 0 --repeats 2 --batch 2 --pair 1 --pin on --host-probe 1000 --overrides '{"t_opt": 0.1, "t_final": 1000.0}' > /dev/null
 	$(CARGO) run $(PROFILE) --locked -p env_core --example host_probe -- --rounds 2 --iters 1000 > /dev/null
 
 develop: venv ## Build the Python package (release) into .venv

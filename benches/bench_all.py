@@ -174,6 +174,8 @@ def main() -> int:
                                             "ratio_gymnasium_make_vec_of_fastest_blocks": pr["py"]["speedup_of_minima"],
                                             "unpaired_ratio": vp["1"]["rust_us"] / vp["4"]["rust_us"],
                                             "unpaired_ratio_gymnasium_make_vec": vp["1"]["py_us"] / vp["4"]["py_us"],
+                                            "pinned_ratio_min_median_max": pr.get("rust_pinned", {}).get("speedup_min_median_max"),
+                                            "pinned_threads": pr.get("rust_pinned", {}).get("pinned_threads"),
                                             "target": T_VEC, "met_at_median": min(vec_rust, vec_py) >= T_VEC}  # fmt: skip
     res["python_overhead_per_step"] = {"rust_s": overhead_us * 1e-6, "numpy_s": None, "ratio": None,
                                        "target": T_OVERHEAD_US * 1e-6, "met_at_median": overhead_us <= T_OVERHEAD_US}  # fmt: skip
@@ -205,6 +207,11 @@ def main() -> int:
           f"make_vec {f3(v['ratio_gymnasium_make_vec_min_median_max'], 1, '.2f')} (fastest blocks: "
           f"{v['ratio_of_fastest_blocks']:.2f}, {v['ratio_gymnasium_make_vec_of_fastest_blocks']:.2f}) "
           f"| ≥ {T_VEC}× | {yes(v['met_at_median'])} |")  # fmt: skip
+    if v["pinned_ratio_min_median_max"]:
+        pin_ok = v["pinned_ratio_min_median_max"][1] >= T_VEC
+        print(f"| vector_4_envs_2_cores_speedup, Batch pinned (`pin_threads=\"auto\"`, {v['pinned_threads']} pinned; "
+              f"diagnostic) | – | – | {f3(v['pinned_ratio_min_median_max'], 1, '.2f')} | ≥ {T_VEC}× "
+              f"| {yes(pin_ok)} |")  # fmt: skip
     print(f"| python_overhead_per_step (cheap config) | {overhead_us:.1f} µs | – | – | ≤ {T_OVERHEAD_US} µs "
           f"| {yes(res['python_overhead_per_step']['met_at_median'])} |")  # fmt: skip
     print()
@@ -227,7 +234,8 @@ def main() -> int:
         for side, pl in pr.get("placement", {}).items():
             parts.append(f"two-worker job after the caller worked alone, {side}: {f3(pl['after_lone_work_ms_min_median_max'], 1, '.1f')} ms "
                          f"(after a job {f3(pl['after_job_ms_min_median_max'], 1, '.1f')} ms), all on one CPU in "
-                         f"{pl['trials_on_one_cpu']} of {pl['trials']} trials")  # fmt: skip
+                         f"{pl['trials_on_one_cpu']} of {pl['trials']} trials ({pl.get('of_which_both_workers', '?')} "
+                         f"with both workers)")  # fmt: skip
         print(f"Host probe {when} (`examples/host_probe.rs`; a steady one-thread time and 2× on quiet "
               f"dedicated cores): {'; '.join(parts)}.")  # fmt: skip
     print()

@@ -5,7 +5,7 @@
 //! ```text
 //! cargo run --release --locked -q -p env_core --example bench_env -- \
 //!     [--scenario paper|random|hard] [--overrides JSON] [--steps N] [--warmup W] [--repeats R] \
-//!     [--batch K --threads T] [--seed S] [--action A0,A1]
+//!     [--batch K --threads T --pin off|auto|on [--pair K0 [--host-probe N]]] [--seed S] [--action A0,A1]
 //! ```
 //!
 //! * Seeded (`--seed`, default 0; a batch seeds env `i` with `seed + i`); the envs are built
@@ -23,6 +23,14 @@
 //!   alternation, repeat by repeat (the side going first alternates), so that each pair of
 //!   repeats shares the host's state; `pair.speedup_repeats[i]` is the `K0` batch's µs per
 //!   env step of pair `i` over the main batch's, reported as min–median–max.
+//! * `--host-probe N` (with `--pair`): after each pair, the host probe's arithmetic loop
+//!   (`examples/probe_loops.rs`, `N` rounds) on one thread and on two at once;
+//!   `pair.host_speedup_repeats[i]` is its two-thread speed-up right after pair `i`, and
+//!   `pair.corr_speedup_host` the correlation of the pairs' speed-ups with it: whether the
+//!   batch's speed-up moves with what the host gives two threads at that moment.
+
+#[path = "probe_loops.rs"]
+mod probe_loops;
 
 use clap::Parser;
 use env_core::batch::{AutoReset, Batch, PinThreads};
@@ -58,9 +66,12 @@ struct Args {
     /// Threads of the batch's pool (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
-    /// Pinning of the batch's pool workers: `auto`, `on` or `off` (`env_core::batch::PinThreads`)
-    #[arg(long, default_value = "auto", value_parser = parse_pin)]
+    /// Pinning of the batch's pool workers: `off` (the library's default), `auto` or `on` (`env_core::batch::PinThreads`)
+    #[arg(long, default_value = "off", value_parser = parse_pin)]
     pin: PinThreads,
+    /// With `--pair`: rounds of the host probe's arithmetic loop run on one and two threads after each pair (0: none)
+    #[arg(long, default_value_t = 0)]
+    host_probe: u64,
     /// With `--batch K`: also a batch of `K0` envs, timed in alternation with it (0: none).
     #[arg(long, default_value_t = 0)]
     pair: usize,
@@ -150,6 +161,17 @@ impl BatchBufs {
 
 /// A batch: calls until `steps` env steps are timed; a call where every env only resets
 /// (next-step autoreset after all ended) runs with the clock stopped.
+/// Pearson's correlation of `x` and `y` (equal lengths; `NaN`, printed as `null`, when
+/// either is constant).
+fn correlation(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let cov: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let vx: f64 = x.iter().map(|a| (a - mx).powi(2)).sum();
+    let vy: f64 = y.iter().map(|b| (b - my).powi(2)).sum();
+    cov / (vx * vy).sqrt()
+}
+
 fn parse_pin(s: &str) -> Result<PinThreads, String> {
     PinThreads::NAMES
         .iter()
@@ -205,11 +227,15 @@ fn run(args: &Args) -> Result<Value, String> {
     if args.pair > 0 && args.batch == 0 {
         return Err("--pair K0 compares two batches: give --batch K as well".into());
     }
+    if args.host_probe > 0 && args.pair == 0 {
+        return Err("--host-probe N runs after each pair: give --pair K0 as well".into());
+    }
     let decisions = cfg.decisions();
     let dt_steps = cfg.steps_per_decision();
     let cells: usize = cfg.filter.grid.axes.iter().map(|a| a.n).product();
     let mut repeats: Vec<Repeat> = Vec::with_capacity(args.repeats);
     let mut pair: Vec<Repeat> = Vec::new();
+    let mut host: Vec<f64> = Vec::new();
     let (threads, pinned);
     if args.batch == 0 {
         (threads, pinned) = (1, 0);
@@ -241,6 +267,13 @@ fn run(args: &Args) -> Result<Value, String> {
                     if r % 2 == 0 {
                         pair.push(run_batch(b0, bufs0, args.steps)?);
                     }
+                    if args.host_probe > 0 {
+                        let f = || {
+                            black_box(probe_loops::work(black_box(args.host_probe)));
+                        };
+                        let (one, two) = (probe_loops::timed(1, &f), probe_loops::timed(2, &f));
+                        host.push(2.0 * one / two);
+                    }
                 }
             }
         }
@@ -253,8 +286,12 @@ fn run(args: &Args) -> Result<Value, String> {
         let speedup: Vec<f64> = us0.iter().zip(&us).map(|(a, b)| a / b).collect();
         let lo = speedup.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = speedup.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let host_mmm = (!host.is_empty()).then(|| probe_loops::min_median_max(&host));
         json!({
             "batch": args.pair,
+            "host_speedup_repeats": host,
+            "host_speedup_min_median_max": host_mmm,
+            "corr_speedup_host": (!host.is_empty()).then(|| correlation(&speedup, &host)),
             "us_per_step": median(&us0),
             "us_per_step_repeats": us0,
             "resets_in_timing": pair.iter().map(|r| r.2).sum::<usize>(),

@@ -102,7 +102,7 @@ def log(msg: str) -> None:
 
 def rust_bench(
     overrides: dict[str, Any], steps: int, warmup: int, repeats: int, batch: int = 0, threads: int = 0,
-    pair: int = 0,
+    pair: int = 0, pin: str = "off",
 ) -> dict[str, Any]:
     """One run of ``bench_env``: its JSON line."""
     args = [
@@ -118,6 +118,8 @@ def rust_bench(
         args += ["--batch", str(batch), "--threads", str(threads)]
     if pair:
         args += ["--pair", str(pair)]
+    if pin != "off":
+        args += ["--pin", pin]
     cmd = CARGO_BASE + args
     line = shlex.join(cmd)
     if line not in COMMANDS:
@@ -242,7 +244,11 @@ def pair_section(n: int, pairs: int, threads: int) -> dict[str, Any]:
     rust["threads"] = out["threads"]
     log(f"  paired speed-up, paper: make_vec({n}) against make_vec(1), {pairs} pairs")
     py = vec_pair_python(n, ov, pairs, threads)
-    return {"n": n, "rust": rust, "py": py}
+    log(f"  paired speed-up, paper: Rust Batch({n}) against Batch(1), workers pinned (--pin auto), {pairs} pairs")
+    out = rust_bench(ov, decisions * n, 1, pairs, batch=n, threads=threads, pair=1, pin="auto")
+    pinned = speedup_stats(out["pair"]["us_per_step_repeats"], out["us_per_step_repeats"])
+    pinned["pinned_threads"] = out["pinned_threads"]
+    return {"n": n, "rust": rust, "py": py, "rust_pinned": pinned}
 
 
 # Where the Python time goes ---------------------------------------------------------------

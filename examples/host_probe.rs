@@ -19,33 +19,23 @@
 //! thread has worked alone (as a training loop does between rollouts): the main thread runs
 //! the arithmetic loop for `2 × iters` rounds, then a job of four tasks of `iters / 16`
 //! rounds each goes to the pool; per trial the job's time and, on Linux, whether all four
-//! tasks ended on one CPU (`/proc/thread-self/stat`). Once with the workers left to the OS,
-//! once pinned one per CPU as a `Batch` pins them (`env_core::batch::PinThreads`), trials
+//! tasks ended on one CPU (`/proc/thread-self/stat`) — `trials_on_one_cpu` — and of those,
+//! how many had tasks of both workers (`of_which_both_workers`: two workers time-sliced on
+//! one CPU, not one worker that took every task). Once with the workers left to the OS, once
+//! pinned one per CPU as `env_core::batch::PinThreads::On` pins a `Batch`'s, trials
 //! alternating; `after_job_ms` is the same job right after another job (both workers warm).
 //!
 //! `make bench` runs this probe before and after its figures and records both.
 
+#[path = "probe_loops.rs"]
+mod probe_loops;
+
 use env_core::batch::PinThreads;
+use probe_loops::{min_median_max, timed, work};
 use rayon::prelude::*;
 use serde_json::json;
 use std::hint::black_box;
 use std::time::Instant;
-
-/// Multiply–add rounds on 32 independent accumulators: bound by the arithmetic units'
-/// throughput, not by latency or memory.
-fn work(iters: u64) -> f64 {
-    let mut acc = [0.0f64; 32];
-    for (i, a) in acc.iter_mut().enumerate() {
-        *a = 1.0 + i as f64 * 1e-3;
-    }
-    let (m, c) = (black_box(1.0 - 1e-9), black_box(1e-9));
-    for _ in 0..iters {
-        for a in &mut acc {
-            *a = *a * m + c;
-        }
-    }
-    acc.iter().sum()
-}
 
 /// Entries of the chased buffer: 4 MB of `u32`.
 const CHASE_LEN: usize = 1 << 20;
@@ -70,17 +60,6 @@ fn chase(next: &[u32], loads: u64) -> u32 {
         i = next[i as usize];
     }
     i
-}
-
-/// Milliseconds of `threads` threads each running `f()` at once.
-fn timed(threads: usize, f: &(dyn Fn() + Sync)) -> f64 {
-    let t0 = Instant::now();
-    std::thread::scope(|s| {
-        for _ in 0..threads {
-            s.spawn(f);
-        }
-    });
-    t0.elapsed().as_secs_f64() * 1e3
 }
 
 /// One loop's rounds: one thread, two threads, their speed-up.
@@ -108,14 +87,6 @@ fn rounds_of(rounds: usize, f: &(dyn Fn() + Sync)) -> serde_json::Value {
     })
 }
 
-fn min_median_max(xs: &[f64]) -> [f64; 3] {
-    let mut v = xs.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    let mid = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
-    [v[0], mid, v[n - 1]]
-}
-
 /// The CPU the calling thread runs on (Linux: field 39 of `/proc/thread-self/stat`).
 fn current_cpu() -> Option<usize> {
     let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
@@ -137,45 +108,49 @@ fn pool_of_two(pin: bool) -> rayon::ThreadPool {
         .expect("a pool of two threads")
 }
 
-/// Milliseconds of a job of four equal tasks on `pool`, and whether they all ended on one CPU.
-fn job(pool: &rayon::ThreadPool, iters: u64) -> (f64, Option<bool>) {
+/// Milliseconds of a job of four equal tasks on `pool`; whether they all ended on one CPU
+/// (`None`: not known); whether two workers ran them.
+fn job(pool: &rayon::ThreadPool, iters: u64) -> (f64, Option<bool>, bool) {
     let t0 = Instant::now();
-    let cpus: Vec<Option<usize>> = pool.install(|| {
+    let ran: Vec<(Option<usize>, Option<usize>)> = pool.install(|| {
         (0..4)
             .into_par_iter()
             .map(|_| {
                 black_box(work(black_box(iters / 16)));
-                current_cpu()
+                (current_cpu(), rayon::current_thread_index())
             })
             .collect()
     });
     let ms = t0.elapsed().as_secs_f64() * 1e3;
-    let one_cpu = cpus.iter().all(Option::is_some).then(|| cpus.iter().all(|c| *c == cpus[0]));
-    (ms, one_cpu)
+    let one_cpu = ran.iter().all(|r| r.0.is_some()).then(|| ran.iter().all(|r| r.0 == ran[0].0));
+    (ms, one_cpu, ran.iter().any(|r| r.1 != ran[0].1))
 }
 
 /// The placement probe (module docs): `trials` per pool, alternating.
 fn placement(trials: usize, iters: u64) -> serde_json::Value {
     let pools = [("unpinned", pool_of_two(false)), ("pinned", pool_of_two(true))];
     let mut out = json!({});
-    let mut rec: Vec<(Vec<f64>, usize, Vec<f64>)> = vec![(Vec::new(), 0, Vec::new()); 2];
+    // Per pool: times after lone work, trials on one CPU, of which with both workers, times after a job.
+    let mut rec: Vec<(Vec<f64>, usize, usize, Vec<f64>)> = vec![(Vec::new(), 0, 0, Vec::new()); 2];
     for t in 0..trials {
         for k in [t % 2, 1 - t % 2] {
             let pool = &pools[k].1;
             job(pool, iters);
-            rec[k].2.push(job(pool, iters).0); // right after a job
+            rec[k].3.push(job(pool, iters).0); // right after a job
             black_box(work(black_box(2 * iters))); // the calling thread alone
-            let (ms, one_cpu) = job(pool, iters);
+            let (ms, one_cpu, both) = job(pool, iters);
             rec[k].0.push(ms);
             rec[k].1 += usize::from(one_cpu == Some(true));
+            rec[k].2 += usize::from(one_cpu == Some(true) && both);
         }
     }
     for (k, (name, _)) in pools.iter().enumerate() {
         out[*name] = json!({
             "after_lone_work_ms": rec[k].0,
             "after_lone_work_ms_min_median_max": min_median_max(&rec[k].0),
-            "after_job_ms_min_median_max": min_median_max(&rec[k].2),
+            "after_job_ms_min_median_max": min_median_max(&rec[k].3),
             "trials_on_one_cpu": rec[k].1,
+            "of_which_both_workers": rec[k].2,
             "trials": trials,
         });
     }

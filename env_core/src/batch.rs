@@ -34,14 +34,15 @@
 //! [`Batch::step`]), steps on the calling thread. The results are the same either way
 //! (each env is independent); only the speed differs.
 //!
-//! The pool's workers are pinned to distinct CPUs ([`PinThreads`], default `Auto`: when the
-//! pool has one worker per CPU the process may run on). Left to itself the OS may wake both
-//! workers of a call on one CPU and keep them there for the whole call after the calling
-//! thread has worked alone (a training loop between rollouts; the one-env side of a paired
+//! The pool's workers can be pinned one per CPU ([`PinThreads`]; default `Off`, as rayon,
+//! OpenMP and PyTorch leave placement to the OS). Left to itself the OS may run both
+//! workers of a two-worker pool on one CPU for a whole call after the calling thread has
+//! worked alone (a training loop between rollouts; the one-env side of a paired
 //! benchmark). Measured by the placement probe of `examples/host_probe.rs` on the README's
-//! 2-vCPU VM: a job of four ~1.5 ms tasks right after ~50 ms of the caller alone ran with
-//! all four tasks on one CPU in 12 of 20 trials, 6.2 ms (median) against 3.2 ms right after
-//! another job; pinned, in none of 20, 3.4 ms.
+//! 2-vCPU VM: a job of four ~1.8 ms tasks right after 50–90 ms of the caller alone ran with
+//! all four tasks on one CPU in 12 of 20 trials, 7.2 ms (median) against 3.6 ms right after
+//! another job; pinned, in none of 20, 3.8 ms. `Auto` suits a process that owns the
+//! machine's CPUs (or the CPUs it was given).
 //!
 //! # Seeding
 //! [`Batch::reset`] with seed `s` seeds env `i` with `s + i`; [`Batch::reset_envs`] takes
@@ -80,22 +81,26 @@ pub enum AutoReset {
 }
 
 /// Whether a batch's pool workers are each pinned to one CPU (module docs, Threads).
-/// Pinning is a placement hint only: results are the same either way, and a CPU the OS
-/// refuses leaves that worker unpinned ([`Batch::pinned_threads`] counts the pinned ones).
+/// Pinning is a placement hint only: results are the same either way. It is attempted on
+/// Linux, Android and Windows (elsewhere, e.g. macOS, whose affinity tags are hints of
+/// their own, nothing is pinned); a CPU the OS refuses leaves that worker unpinned
+/// ([`Batch::pinned_threads`] counts the pinned ones).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 #[non_exhaustive]
 pub enum PinThreads {
     /// Pin worker `i` to the `i`-th CPU of the creating thread's affinity mask when the
-    /// pool has exactly one worker per CPU of that mask and more than one (default): the
-    /// pool then owns the machine (or the CPUs it was given), and the OS gains nothing
-    /// by moving its workers. A pool smaller than the mask (several processes or pools
-    /// sharing the CPUs, a container's CPU quota below its mask) is left to the OS.
-    #[default]
+    /// pool has exactly one worker per CPU of that mask and more than one. It compares
+    /// counts only: it cannot see other pools or processes, and two such batches (or
+    /// processes) pin their worker `i` to the same CPU — balanced while all are busy, but
+    /// the OS can no longer move a worker off a CPU another load holds. A pool smaller or
+    /// larger than the mask (e.g. a container's CPU quota below its mask) is left alone.
     Auto,
-    /// Pin worker `i` to CPU `i mod m` of the `m` CPUs of the mask, whatever the counts.
+    /// Pin worker `i` to CPU `i mod m` of the `m` CPUs of the mask, whatever the counts
+    /// (more workers than CPUs share them).
     On,
-    /// Leave every worker to the OS.
+    /// Leave every worker to the OS (default).
+    #[default]
     Off,
 }
 
@@ -216,11 +221,11 @@ fn envs_cfg_eq(envs: &[Env], k: usize, cfg: &EnvConfig) -> bool {
 }
 
 impl Batch {
-    /// A batch of one env per config, on a pool of `threads` threads (0: one per core),
-    /// its workers pinned by [`PinThreads::Auto`]. Every config is validated (errors are
+    /// A batch of one env per config, on a pool of `threads` threads (0: one per core)
+    /// left to the OS ([`PinThreads::Off`]). Every config is validated (errors are
     /// prefixed `envs[i]`); all must give the same observation length.
     pub fn new(configs: Vec<EnvConfig>, threads: usize, autoreset: AutoReset) -> Result<Self> {
-        Self::with_pinning(configs, threads, autoreset, PinThreads::Auto)
+        Self::with_pinning(configs, threads, autoreset, PinThreads::Off)
     }
 
     /// [`Batch::new`] with the workers pinned by `pin`.
@@ -318,7 +323,9 @@ impl Batch {
     pub fn threads(&self) -> usize {
         self.pool.current_num_threads()
     }
-    /// Workers of the pool pinned to a CPU ([`PinThreads`]; 0 when none is).
+    /// Workers of the pool pinned to a CPU when it was built ([`PinThreads`]; 0 when none
+    /// is), whether or not the batch's calls use the pool (a batch of one env or on one
+    /// thread steps on the calling thread).
     pub fn pinned_threads(&self) -> usize {
         self.pinned
     }
@@ -553,14 +560,22 @@ impl Batch {
 /// start, and how many were pinned (every worker has started when this returns).
 fn build_pool(threads: usize, pin: PinThreads) -> Result<(rayon::ThreadPool, usize)> {
     // The mask of the creating thread: the CPUs the process (or this thread) may run on.
-    let mask: Vec<usize> = core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect();
+    // Empty (nothing pinned) where pinning is not attempted, or when the pool is not to be.
+    let attempted = cfg!(any(target_os = "linux", target_os = "android", target_os = "windows"));
+    let mask: Vec<usize> = if attempted && pin != PinThreads::Off {
+        core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect()
+    } else {
+        Vec::new()
+    };
     let pinned = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
     let counter = pinned.clone();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .start_handler(move |i| {
-            // In the worker: `current_num_threads` is its pool's size (`threads`, or the
-            // one per core that 0 asks for).
+            // In the worker, registered before its start handler runs: `current_num_threads`
+            // is its pool's size (`threads`, or the one per core that 0 asks for). Nothing
+            // here may panic (a start handler's panic aborts the process): `cpu` indexes a
+            // non-empty mask only, and a refused CPU is only not counted.
             if let Some(id) = pin.cpu(i, rayon::current_num_threads(), &mask) {
                 if core_affinity::set_for_current(core_affinity::CoreId { id }) {
                     counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);

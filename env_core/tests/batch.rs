@@ -218,7 +218,7 @@ fn pin_threads_pins_a_pool_of_one_worker_per_cpu_of_the_mask() {
     assert_eq!(cpus(PinThreads::Off, 3), [None; 3]);
     // No mask (an OS without affinity calls): nothing pinned, whatever the mode.
     assert_eq!(PinThreads::On.cpu(0, 2, &[]), None);
-    assert_eq!(PinThreads::default(), PinThreads::Auto);
+    assert_eq!(PinThreads::default(), PinThreads::Off);
     for (name, pin) in PinThreads::NAMES {
         assert_eq!(serde_json::to_string(&pin).unwrap(), format!("\"{name}\""));
     }
@@ -240,7 +240,7 @@ fn batch_workers_are_pinned_as_the_mode_says() {
     let (threads, n) = pinned(mask.len(), PinThreads::Auto);
     assert_eq!(n, if threads > 1 { threads } else { 0 }, "mask {mask:?}");
     assert_eq!(pinned(mask.len() + 1, PinThreads::Auto), (mask.len() + 1, 0));
-    // `Batch::new` is `Auto`.
+    // `Batch::new` is `Off`.
     let b = Batch::new(vec![cfg.clone()], mask.len(), AutoReset::NextStep).unwrap();
-    assert_eq!(b.pinned_threads(), n);
+    assert_eq!(b.pinned_threads(), 0);
 }

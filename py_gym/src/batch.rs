@@ -15,9 +15,9 @@ use pyo3::types::PyDict;
 
 /// A batch of environments (the Rust core of the vector envs).
 ///
-/// `Batch(configs, threads=0, autoreset="next_step", pin_threads="auto")`: `configs` is a
+/// `Batch(configs, threads=0, autoreset="next_step", pin_threads="off")`: `configs` is a
 /// list of config JSON texts (one per env, e.g. from `Env.config_json()`); `threads = 0`
-/// uses one per core; `pin_threads` (`"auto"`, `"on"`, `"off"`) pins the pool's workers to
+/// uses one per core; `pin_threads` (`"off"`, `"auto"`, `"on"`) pins the pool's workers to
 /// CPUs (`env_core::batch::PinThreads`; `"auto"`: when the pool has one worker per CPU the
 /// process may run on).
 #[pyclass(name = "Batch", module = "vortex_gym._core")]
@@ -70,7 +70,7 @@ fn infos_dict<'py>(py: Python<'py>, infos: &[&StepInfo]) -> PyResult<Bound<'py, 
 #[pymethods]
 impl PyBatch {
     #[new]
-    #[pyo3(signature = (configs, threads = 0, autoreset = "next_step", pin_threads = "auto"))]
+    #[pyo3(signature = (configs, threads = 0, autoreset = "next_step", pin_threads = "off"))]
     fn new(
         py: Python<'_>,
         configs: Vec<String>,

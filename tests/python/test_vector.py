@@ -1,5 +1,7 @@
 """The native vector env (make_vec) and the stable-baselines3 adapter: equal to single envs."""
 
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -45,7 +47,8 @@ def test_make_vec_equals_single_envs(mode, pin):
         ID, n, vectorization_mode="vector_entry_point", autoreset_mode=mode, threads=2, pin_threads=pin, **SHORT
     )
     assert isinstance(venv, vortex_gym.VortexVectorEnv)
-    if pin != "auto":  # "auto" depends on the machine's CPUs (tested in Rust)
+    # "auto" depends on the machine's CPUs (tested in Rust); pinning is attempted on Linux.
+    if pin == "off" or (pin == "on" and sys.platform.startswith("linux")):
         assert venv.core.pinned_threads == (2 if pin == "on" else 0)
     assert venv.metadata["autoreset_mode"] == mode
     obs, infos = venv.reset(seed=seed)

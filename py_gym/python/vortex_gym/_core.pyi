@@ -74,7 +74,7 @@ class Env:
 @final
 class Batch:
     def __new__(
-        cls, configs: list[str], threads: int = 0, autoreset: str = "next_step", pin_threads: str = "auto"
+        cls, configs: list[str], threads: int = 0, autoreset: str = "next_step", pin_threads: str = "off"
     ) -> Batch: ...
     def __len__(self) -> int: ...
     @property

@@ -57,7 +57,7 @@ class VortexVecEnv(_VecEnvPlumbing):
     envs. Keyword arguments are those of :class:`vortex_gym.VortexSamplingEnv` (``scenario``,
     ``config``, ``observation``: ``"vector"`` or ``"dict"`` — the marginal posteriors too, for
     SB3's ``MultiInputPolicy`` —, any ``EnvConfig`` field, e.g. ``action={"turn": "agent"}``)
-    plus ``threads`` (0 = one per core) and ``pin_threads`` (``"auto"``, ``"on"``, ``"off"``, as
+    plus ``threads`` (0 = one per core) and ``pin_threads`` (``"off"``, the default, ``"auto"`` or ``"on"``, as
     for :class:`vortex_gym.vector.VortexVectorEnv`).
     """
 
@@ -68,7 +68,7 @@ class VortexVecEnv(_VecEnvPlumbing):
         threads: int = 0,
         config: str | None = None,
         observation: str = "vector",
-        pin_threads: str = "auto",
+        pin_threads: str = "off",
         **kwargs: Any,
     ):
         check_kwargs(kwargs, f"{type(self).__name__}.__init__")

@@ -117,7 +117,7 @@ class BatchBuffers:
         autoreset: str,
         kwargs: dict[str, Any],
         observation: str = "vector",
-        pin_threads: str = "auto",
+        pin_threads: str = "off",
     ):
         if observation not in OBSERVATIONS:
             raise _core.ConfigError(f"invalid `observation` = {observation!r}: allowed 'vector' or 'dict'")
@@ -204,9 +204,10 @@ class VortexVectorEnv(gym.vector.VectorEnv):
     ``SAME_STEP``, which puts ``final_obs`` / ``final_info`` in the infos; or ``DISABLED``:
     stepping an ended env raises :class:`~vortex_gym.EpisodeError` before any env moves,
     reset the ended ones with ``reset(options={"reset_mask": terminated | truncated})``);
-    ``threads`` (Rust worker threads, 0 = one per core); ``pin_threads`` (``"auto"``, the
-    default: each worker pinned to one CPU when there is one worker per CPU the process may
-    run on; ``"on"``; ``"off"``: left to the OS); ``copy``; ``scenario``, ``config``
+    ``threads`` (Rust worker threads, 0 = one per core); ``pin_threads`` (``"off"``, the
+    default: placement left to the OS; ``"auto"``: each worker pinned to one CPU when there
+    is one worker per CPU the process may run on, for a process that owns its CPUs;
+    ``"on"``; Linux and Windows only, see ``env_core::batch::PinThreads``); ``copy``; ``scenario``, ``config``
     and any ``EnvConfig`` field, as for :class:`vortex_gym.VortexSamplingEnv`;
     ``observation`` (``"vector"``, default, or ``"dict"``: the single env's dict observation
     with the 1-D marginal posteriors, batched; for SB3's ``MultiInputPolicy``).
@@ -221,7 +222,7 @@ class VortexVectorEnv(gym.vector.VectorEnv):
         copy: bool = True,
         config: str | None = None,
         render_mode: str | None = None,
-        pin_threads: str = "auto",
+        pin_threads: str = "off",
         **kwargs: Any,
     ) -> None:
         check_kwargs(kwargs, f"{type(self).__name__}.__init__", extra=frozenset({"observation"}))
