@@ -226,7 +226,8 @@ def main() -> int:
     m = res["machine"]
     for when, pr in (("before", probe0), ("after", probe1)):
         parts = []
-        for label, p in (("arithmetic", pr), ("cache-bound", pr["cache"])):
+        loops = (("arithmetic", pr), ("cache-bound", pr["cache"]), ("streaming 64 MB", pr.get("stream")))
+        for label, p in (x for x in loops if x[1]):
             one, two, sp = (p[k] for k in ("one_thread_ms_min_median_max", "two_threads_ms_min_median_max",
                                             "speedup_min_median_max"))  # fmt: skip
             parts.append(f"{label}: one thread {f3(one, 1, '.0f')} ms, two threads {f3(two, 1, '.0f')} ms, "

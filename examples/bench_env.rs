@@ -27,7 +27,9 @@
 //!   (`examples/probe_loops.rs`, `N` rounds) on one thread and on two at once;
 //!   `pair.host_speedup_repeats[i]` is its two-thread speed-up right after pair `i`, and
 //!   `pair.corr_speedup_host` the correlation of the pairs' speed-ups with it: whether the
-//!   batch's speed-up moves with what the host gives two threads at that moment.
+//!   batch's speed-up moves with what the host gives two threads at that moment; the same
+//!   for the probe's streaming loop (one pass over 64 MB per thread: memory bandwidth),
+//!   `pair.host_stream_speedup_repeats` and `pair.corr_speedup_host_stream`.
 
 #[path = "probe_loops.rs"]
 mod probe_loops;
@@ -235,7 +237,10 @@ fn run(args: &Args) -> Result<Value, String> {
     let cells: usize = cfg.filter.grid.axes.iter().map(|a| a.n).product();
     let mut repeats: Vec<Repeat> = Vec::with_capacity(args.repeats);
     let mut pair: Vec<Repeat> = Vec::new();
-    let mut host: Vec<f64> = Vec::new();
+    let (mut host, mut host_stream): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+    // The streaming loop's buffers (128 MB), only with `--host-probe`.
+    let bufs_stream =
+        if args.host_probe > 0 { probe_loops::stream_buffers() } else { [Vec::new(), Vec::new()] };
     let (threads, pinned);
     if args.batch == 0 {
         (threads, pinned) = (1, 0);
@@ -273,6 +278,9 @@ fn run(args: &Args) -> Result<Value, String> {
                         };
                         let (one, two) = (probe_loops::timed(1, &f), probe_loops::timed(2, &f));
                         host.push(2.0 * one / two);
+                        let g = probe_loops::stream_job(&bufs_stream, 1);
+                        let (one, two) = (probe_loops::timed(1, &g), probe_loops::timed(2, &g));
+                        host_stream.push(2.0 * one / two);
                     }
                 }
             }
@@ -292,6 +300,9 @@ fn run(args: &Args) -> Result<Value, String> {
             "host_speedup_repeats": host,
             "host_speedup_min_median_max": host_mmm,
             "corr_speedup_host": (!host.is_empty()).then(|| correlation(&speedup, &host)),
+            "host_stream_speedup_repeats": host_stream,
+            "host_stream_speedup_min_median_max": (!host_stream.is_empty()).then(|| probe_loops::min_median_max(&host_stream)),
+            "corr_speedup_host_stream": (!host_stream.is_empty()).then(|| correlation(&speedup, &host_stream)),
             "us_per_step": median(&us0),
             "us_per_step_repeats": us0,
             "resets_in_timing": pair.iter().map(|r| r.2).sum::<usize>(),

@@ -15,6 +15,10 @@
 //! A host whose neighbours load the shared caches or memory slows the cache-bound loop (and
 //! the filter, whose accumulators are read every dt) while the arithmetic one keeps its time.
 //!
+//! `stream`: a bandwidth-bound loop (sums over a 64 MB buffer, twice this VM's L3; two
+//! threads read one buffer each), on one and two threads like the others: it slows, and its
+//! speed-up falls, when the host's neighbours load the memory bus.
+//!
 //! `placement`: where the OS runs a two-worker rayon pool's job right after the calling
 //! thread has worked alone (as a training loop does between rollouts): the main thread runs
 //! the arithmetic loop for `2 × iters` rounds, then a job of four tasks of `iters / 16`
@@ -31,7 +35,7 @@
 mod probe_loops;
 
 use env_core::batch::PinThreads;
-use probe_loops::{min_median_max, timed, work};
+use probe_loops::{min_median_max, stream_buffers, stream_job, timed, work};
 use rayon::prelude::*;
 use serde_json::json;
 use std::hint::black_box;
@@ -187,6 +191,12 @@ fn main() {
     v["cache"] = cache;
     v["cache"]["loads"] = json!(loads);
     v["cache"]["buffer_bytes"] = json!(CHASE_LEN * 4);
+    // One pass over 64 MB per 5 M arithmetic rounds (~6 ms at 10 GB/s).
+    let bufs = stream_buffers();
+    let passes = (iters / 5_000_000).max(1);
+    v["stream"] = rounds_of(rounds, &stream_job(&bufs, passes));
+    v["stream"]["passes"] = json!(passes);
+    v["stream"]["buffer_bytes"] = json!(probe_loops::STREAM_LEN * 8);
     v["placement"] = placement(4 * rounds, iters);
     println!("{v}");
 }

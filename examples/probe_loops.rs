@@ -39,3 +39,35 @@ pub fn min_median_max(xs: &[f64]) -> [f64; 3] {
     let mid = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
     [v[0], mid, v[n - 1]]
 }
+
+/// Entries of each buffer of the streaming loop: 64 MB of `f64`, twice the L3 of the
+/// README's VM, so every pass comes from memory.
+pub const STREAM_LEN: usize = 1 << 23;
+
+/// Two buffers of the streaming loop (one per thread of a two-thread round).
+pub fn stream_buffers() -> [Vec<f64>; 2] {
+    [vec![1.0; STREAM_LEN], vec![2.0; STREAM_LEN]]
+}
+
+/// `passes` sums over `buf` with four independent accumulators: bound by memory bandwidth.
+pub fn stream(buf: &[f64], passes: u64) -> f64 {
+    let mut acc = [0.0f64; 4];
+    for _ in 0..passes {
+        for c in buf.chunks_exact(4) {
+            for (a, x) in acc.iter_mut().zip(c) {
+                *a += x;
+            }
+        }
+    }
+    acc.iter().sum()
+}
+
+/// A closure for [`timed`] streaming through one of `bufs` per call, the buffers handed out
+/// in turn (two threads at once read different buffers).
+pub fn stream_job(bufs: &[Vec<f64>; 2], passes: u64) -> impl Fn() + Sync + '_ {
+    let turn = std::sync::atomic::AtomicUsize::new(0);
+    move || {
+        let i = turn.fetch_add(1, std::sync::atomic::Ordering::Relaxed) % 2;
+        black_box(stream(black_box(&bufs[i]), passes));
+    }
+}

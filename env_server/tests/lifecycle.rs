@@ -199,9 +199,12 @@ fn sigterm_and_sigint_stop_the_server_cleanly_and_clients_see_it_gone() {
 fn a_request_in_flight_at_sigterm_still_gets_its_reply() {
     let mut server = ServerProc::start(&[]);
     let conn = Connection::open(&server.options(Duration::from_secs(60))).unwrap();
-    // The paper config: the planner sweeps 41 formations per env (hundreds of ms each).
+    // The paper config: the planner sweeps 41 formations per env, one env after another on
+    // one thread: ~45 ms a sweep since issue 11's speed work (hundreds of ms when this test
+    // was written, when two envs were enough; with two, the plan could end before the
+    // signal sent 50 ms in — a CI flake). Sixteen keep the request in flight ~0.7 s.
     let mut b =
-        RemoteBatch::make(&conn, &MakeOptions { num_envs: 2, threads: Some(1), ..Default::default() })
+        RemoteBatch::make(&conn, &MakeOptions { num_envs: 16, threads: Some(1), ..Default::default() })
             .unwrap();
     b.reset(Some(0)).unwrap();
     let t0 = Instant::now();
@@ -216,7 +219,7 @@ fn a_request_in_flight_at_sigterm_still_gets_its_reply() {
     let (r, took) = worker.join().unwrap();
     assert!(took > signalled, "the plan ended before the signal ({took:?}): nothing was in flight");
     let actions = r.expect("the request in flight when SIGTERM arrived is answered");
-    assert_eq!(actions.len(), 4);
+    assert_eq!(actions.len(), 32);
     assert!(actions.iter().all(|a| a.abs() <= 1.0), "{actions:?}");
     assert_eq!(server.wait_exit(Duration::from_secs(30)).and_then(|s| s.code()), Some(0));
 }
