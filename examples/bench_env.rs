@@ -71,7 +71,7 @@ struct Args {
     /// Pinning of the batch's pool workers: `off` (the library's default), `auto` or `on` (`env_core::batch::PinThreads`)
     #[arg(long, default_value = "off", value_parser = parse_pin)]
     pin: PinThreads,
-    /// With `--pair`: rounds of the host probe's arithmetic loop run on one and two threads after each pair (0: none)
+    /// With `--pair`: rounds of the host probe's arithmetic loop run on one and two threads after each pair, then its streaming loop (0: none)
     #[arg(long, default_value_t = 0)]
     host_probe: u64,
     /// With `--batch K`: also a batch of `K0` envs, timed in alternation with it (0: none).
@@ -161,8 +161,6 @@ impl BatchBufs {
     }
 }
 
-/// A batch: calls until `steps` env steps are timed; a call where every env only resets
-/// (next-step autoreset after all ended) runs with the clock stopped.
 /// Pearson's correlation of `x` and `y` (equal lengths; `NaN`, printed as `null`, when
 /// either is constant).
 fn correlation(x: &[f64], y: &[f64]) -> f64 {
@@ -175,13 +173,11 @@ fn correlation(x: &[f64], y: &[f64]) -> f64 {
 }
 
 fn parse_pin(s: &str) -> Result<PinThreads, String> {
-    PinThreads::NAMES
-        .iter()
-        .find(|(n, _)| *n == s)
-        .map(|(_, p)| *p)
-        .ok_or_else(|| format!("`{s}`: allowed `auto`, `on`, `off`"))
+    PinThreads::from_name(s).map_err(|e| e.to_string())
 }
 
+/// A batch: calls until `steps` env steps are timed; a call where every env only resets
+/// (next-step autoreset after all ended) runs with the clock stopped.
 fn run_batch(batch: &mut Batch, bufs: &mut BatchBufs, steps: usize) -> Result<Repeat, String> {
     let n = batch.len();
     let (mut elapsed, mut done, mut resets) = (Duration::ZERO, 0, 0);

@@ -109,6 +109,16 @@ impl PinThreads {
     pub const NAMES: [(&'static str, PinThreads); 3] =
         [("auto", PinThreads::Auto), ("on", PinThreads::On), ("off", PinThreads::Off)];
 
+    /// The mode of name `name` ([`PinThreads::NAMES`]), else an [`Error::Config`] of field
+    /// `pin_threads` listing the names.
+    pub fn from_name(name: &str) -> Result<Self> {
+        Self::NAMES
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, p)| *p)
+            .ok_or_else(|| Error::config("pin_threads", format!("{name:?}"), "\"off\", \"auto\" or \"on\""))
+    }
+
     /// The CPU worker `worker` of a pool of `threads` workers is pinned to (`None`: left
     /// to the OS), given the creating thread's affinity mask `mask` (its CPUs' ids).
     pub fn cpu(self, worker: usize, threads: usize, mask: &[usize]) -> Option<usize> {

@@ -221,7 +221,10 @@ fn pin_threads_pins_a_pool_of_one_worker_per_cpu_of_the_mask() {
     assert_eq!(PinThreads::default(), PinThreads::Off);
     for (name, pin) in PinThreads::NAMES {
         assert_eq!(serde_json::to_string(&pin).unwrap(), format!("\"{name}\""));
+        assert_eq!(PinThreads::from_name(name).unwrap(), pin);
     }
+    let e = PinThreads::from_name("yes").unwrap_err().to_string();
+    assert!(e.contains("`pin_threads`") && e.contains(r#""off", "auto" or "on""#), "{e}");
 }
 
 /// On Linux a thread may pin itself to any CPU of its own mask: `On` pins every worker,

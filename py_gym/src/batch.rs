@@ -90,9 +90,7 @@ impl PyBatch {
                 )));
             }
         };
-        let Some(&(_, pin)) = PinThreads::NAMES.iter().find(|(name, _)| *name == pin_threads) else {
-            return Err(to_py(env_core::Error::config("pin_threads", pin_threads, "`auto`, `on` or `off`")));
-        };
+        let pin = PinThreads::from_name(pin_threads).map_err(to_py)?;
         let cfgs = configs.iter().map(|c| config::from_json(c)).collect::<PyResult<Vec<_>>>()?;
         let inner = detached(py, move || Batch::with_pinning(cfgs, threads, mode, pin))?;
         Ok(Self { inner })

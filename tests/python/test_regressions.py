@@ -60,10 +60,8 @@ def test_bad_pin_threads_is_a_config_error_naming_it(pin):
     from vortex_gym.sb3 import VortexVecEnv
 
     for make in (vortex_gym.VortexVectorEnv, VortexVecEnv):
-        with pytest.raises(vortex_gym.ConfigError, match="pin_threads.*allowed 'auto', 'on' or 'off'"):
+        with pytest.raises(vortex_gym.ConfigError, match='pin_threads.*allowed "off", "auto" or "on"'):
             make(num_envs=1, pin_threads=pin)
-    with pytest.raises(vortex_gym.ConfigError, match="pin_threads"):  # the core's own check
-        vortex_gym._core.Batch([vortex_gym.VortexSamplingEnv().core.config_json()], 1, "next_step", "yes")
 
 
 def test_vector_info_masks_are_false_where_values_do_not_exist_yet():

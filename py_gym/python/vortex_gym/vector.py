@@ -125,11 +125,12 @@ class BatchBuffers:
             raise _core.ConfigError(f"invalid `num_envs` = {num_envs!r}: allowed an integer in [1, 100000]")
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
             raise _core.ConfigError(f"invalid `threads` = {threads!r}: allowed an integer >= 0 (0: one per core)")
-        if not isinstance(pin_threads, str) or pin_threads not in ("auto", "on", "off"):
-            raise _core.ConfigError(f"invalid `pin_threads` = {pin_threads!r}: allowed 'auto', 'on' or 'off'")
         template = make_core_env(scenario, config, **kwargs)
         self.config_json = template.config_json()
-        self.core = _core.Batch([self.config_json] * int(num_envs), int(threads), autoreset, pin_threads)
+        # The core checks the name (one list of names, in Rust); a non-string goes as its repr,
+        # which no name matches, so it gets the same ConfigError.
+        pin = pin_threads if isinstance(pin_threads, str) else repr(pin_threads)
+        self.core = _core.Batch([self.config_json] * int(num_envs), int(threads), autoreset, pin)
         self.num_envs = int(num_envs)
         low, high = template.observation_bounds()
         self.observation_mode = observation
