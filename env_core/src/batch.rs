@@ -32,7 +32,10 @@
 //! or on one thread, or whose envs' steps have recently cost less than
 //! [`PARALLEL_MIN_WORK`] in total (a running estimate from the wall time of the last calls,
 //! [`Batch::step`]), steps on the calling thread. The results are the same either way
-//! (each env is independent); only the speed differs.
+//! (each env is independent); only the speed differs. On the pool, worker `w` of `t` steps
+//! the `w`-th of `t` contiguous blocks of envs first, then helps with what is left of the
+//! others: an env is stepped by the same worker from call to call (its filter's state stays
+//! in that CPU's caches) unless a worker starts late.
 //!
 //! The pool's workers can be pinned one per CPU ([`PinThreads`]; default `Off`, as rayon,
 //! OpenMP and PyTorch leave placement to the OS). Left to itself the OS may run both
@@ -52,7 +55,6 @@
 use crate::config::Validate;
 use crate::env::{Env, EnvConfig, ResetOptions, StepInfo};
 use crate::error::{Error, Result};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Largest thread pool a batch accepts (0 means one thread per core).
@@ -407,27 +409,21 @@ impl Batch {
         let none = ResetOptions::default();
         let d = self.obs_dim;
         let Self { envs, slots, pool, .. } = self;
-        let results: Vec<Result<()>> = pool.install(|| {
-            envs.par_iter_mut()
-                .zip(slots.par_iter_mut())
-                .zip(obs.par_chunks_mut(d))
-                .enumerate()
-                .map(|(i, ((env, slot), row))| {
-                    if !mask.is_none_or(|m| m[i]) {
-                        slot.was_reset = false;
-                        slot.has_final = false;
-                        return Ok(());
-                    }
-                    *slot = Slot {
-                        final_info: std::mem::take(&mut slot.final_info),
-                        final_marginals: std::mem::take(&mut slot.final_marginals),
-                        ..Slot::default()
-                    };
-                    slot.was_reset = true;
-                    let opts = options.get(i).unwrap_or(&none);
-                    env.reset_with(seeds[i], opts, row).map_err(|e| e.in_env(i))
-                })
-                .collect()
+        let jobs = envs.iter_mut().zip(slots.iter_mut()).zip(obs.chunks_mut(d));
+        let results = on_workers(pool, jobs.collect(), |i, ((env, slot), row)| {
+            if !mask.is_none_or(|m| m[i]) {
+                slot.was_reset = false;
+                slot.has_final = false;
+                return Ok(());
+            }
+            *slot = Slot {
+                final_info: std::mem::take(&mut slot.final_info),
+                final_marginals: std::mem::take(&mut slot.final_marginals),
+                ..Slot::default()
+            };
+            slot.was_reset = true;
+            let opts = options.get(i).unwrap_or(&none);
+            env.reset_with(seeds[i], opts, row).map_err(|e| e.in_env(i))
         });
         results.into_iter().collect()
     }
@@ -531,25 +527,20 @@ impl Batch {
             }
             return results;
         }
-        let results: Vec<Result<()>> = pool.install(|| {
-            (
-                envs.par_iter_mut(),
-                slots.par_iter_mut(),
-                actions.par_chunks(ad),
-                obs.par_chunks_mut(d),
-                final_obs.par_chunks_mut(d),
-                rewards.par_iter_mut(),
-                terminated.par_iter_mut().zip(truncated.par_iter_mut()),
-            )
-                .into_par_iter()
-                .enumerate()
-                .map(|(i, (env, slot, action, row, final_row, reward, (term, trunc)))| {
-                    step_one(mode, i, env, slot, action, row, final_row, (reward, term, trunc))
-                })
-                .collect()
-        });
-        // In env order, whatever the threads' order (collect keeps it): `step` returns the
-        // lowest failing index.
+        let jobs = envs
+            .iter_mut()
+            .zip(slots.iter_mut())
+            .zip(actions.chunks(ad))
+            .zip(obs.chunks_mut(d).zip(final_obs.chunks_mut(d)))
+            .zip(rewards.iter_mut().zip(terminated.iter_mut().zip(truncated.iter_mut())));
+        let results = on_workers(
+            pool,
+            jobs.collect(),
+            |i, ((((env, slot), action), (row, final_row)), (reward, (term, trunc)))| {
+                step_one(mode, i, env, slot, action, row, final_row, (reward, term, trunc))
+            },
+        );
+        // In env order, whatever the threads' order: `step` returns the lowest failing index.
         results
     }
 
@@ -564,6 +555,41 @@ impl Batch {
             ))
         }
     }
+}
+
+/// `f(i, item)` for every item of `items` on the workers of `pool`, the results in item
+/// order. Worker `w` of `t` takes the `w`-th of `t` contiguous blocks of items first, in
+/// order, then what is left of the other blocks, each from its end: with items of similar
+/// cost an env is stepped by the same worker call after call — its filter's state stays in
+/// the caches of that worker's CPU, where rayon's work stealing would hand it to either
+/// worker — and a worker that starts late still has its items taken by the others.
+/// (Measured, README "Ninth round": `Batch(4)` against `Batch(1)` on 2 cores.)
+fn on_workers<T: Send, R: Send>(
+    pool: &rayon::ThreadPool,
+    items: Vec<T>,
+    f: impl Fn(usize, T) -> R + Sync,
+) -> Vec<R> {
+    use std::sync::Mutex;
+    let n = items.len();
+    let todo: Vec<Mutex<Option<T>>> = items.into_iter().map(|x| Mutex::new(Some(x))).collect();
+    let done: Vec<Mutex<Option<R>>> = (0..n).map(|_| Mutex::new(None)).collect();
+    // A poisoned lock is not possible: a panic in `f` ends the broadcast with it.
+    let take = |m: &Mutex<Option<T>>| m.lock().unwrap_or_else(std::sync::PoisonError::into_inner).take();
+    pool.broadcast(|ctx| {
+        let (w, t) = (ctx.index(), ctx.num_threads());
+        let block = |v: usize| v * n / t..(v + 1) * n / t;
+        let others = (1..t).flat_map(|k| block((w + k) % t).rev());
+        for i in block(w).chain(others) {
+            if let Some(item) = take(&todo[i]) {
+                let r = f(i, item);
+                *done[i].lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(r);
+            }
+        }
+    });
+    // Every item was taken by exactly one worker, and each worker ran the whole list.
+    done.into_iter()
+        .map(|m| m.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner).expect("every item run"))
+        .collect()
 }
 
 /// The batch's pool of `threads` workers (0: one per core), each pinned by `pin` at its
@@ -598,4 +624,58 @@ fn build_pool(threads: usize, pin: PinThreads) -> Result<(rayon::ThreadPool, usi
     // one, the count is final.
     pool.broadcast(|_| ());
     Ok((pool, pinned.load(std::sync::atomic::Ordering::Relaxed)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::on_workers;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    use std::time::{Duration, Instant};
+
+    fn pool(threads: usize) -> rayon::ThreadPool {
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap()
+    }
+
+    #[test]
+    fn on_workers_runs_every_item_once_and_returns_them_in_order() {
+        for threads in [1, 2, 3] {
+            let pool = pool(threads);
+            for n in 0..8 {
+                let runs: Vec<AtomicUsize> = (0..n).map(|_| AtomicUsize::new(0)).collect();
+                let items: Vec<usize> = (0..n).map(|i| 10 * i).collect();
+                let out = on_workers(&pool, items, |i, x| {
+                    runs[i].fetch_add(1, Ordering::Relaxed);
+                    (i, x + 1)
+                });
+                assert_eq!(
+                    out,
+                    (0..n).map(|i| (i, 10 * i + 1)).collect::<Vec<_>>(),
+                    "{threads} threads, {n} items"
+                );
+                assert!(runs.iter().all(|r| r.load(Ordering::Relaxed) == 1), "{threads} threads, {n} items");
+            }
+        }
+    }
+
+    /// Item 0 (the first of worker 0's block) waits until item 1 (the second) has run: only
+    /// another worker taking what worker 0 has not reached ends the call.
+    #[test]
+    fn a_blocked_workers_items_are_taken_by_the_other_worker() {
+        let pool = pool(2);
+        let item1_done = AtomicBool::new(false);
+        let out = on_workers(&pool, vec![(); 4], |i, ()| {
+            if i == 0 {
+                let start = Instant::now();
+                while !item1_done.load(Ordering::Acquire) && start.elapsed() < Duration::from_secs(20) {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                return item1_done.load(Ordering::Acquire);
+            }
+            if i == 1 {
+                item1_done.store(true, Ordering::Release);
+            }
+            true
+        });
+        assert_eq!(out, vec![true; 4], "item 0 gave up waiting for item 1");
+    }
 }
