@@ -226,7 +226,7 @@ def main() -> int:
     m = res["machine"]
     for when, pr in (("before", probe0), ("after", probe1)):
         parts = []
-        loops = (("arithmetic", pr), ("cache-bound", pr["cache"]), ("streaming 64 MB", pr.get("stream")))
+        loops = (("arithmetic", pr), ("cache-bound", pr["cache"]), ("streaming 64 MB", pr.get("stream")), ("L2-resident 256 KB", pr.get("l2")))
         for label, p in (x for x in loops if x[1]):
             one, two, sp = (p[k] for k in ("one_thread_ms_min_median_max", "two_threads_ms_min_median_max",
                                             "speedup_min_median_max"))  # fmt: skip

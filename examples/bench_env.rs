@@ -29,7 +29,10 @@
 //!   `pair.corr_speedup_host` the correlation of the pairs' speed-ups with it: whether the
 //!   batch's speed-up moves with what the host gives two threads at that moment; the same
 //!   for the probe's streaming loop (one pass over 64 MB per thread: memory bandwidth),
-//!   `pair.host_stream_speedup_repeats` and `pair.corr_speedup_host_stream`.
+//!   `pair.host_stream_speedup_repeats` and `pair.corr_speedup_host_stream`; and for a
+//!   cache-resident loop (256 KB per thread, passes from each core's L2: what two threads
+//!   lose when they share one core's caches), `pair.host_l2_speedup_repeats` and
+//!   `pair.corr_speedup_host_l2`.
 
 #[path = "probe_loops.rs"]
 mod probe_loops;
@@ -233,10 +236,11 @@ fn run(args: &Args) -> Result<Value, String> {
     let cells: usize = cfg.filter.grid.axes.iter().map(|a| a.n).product();
     let mut repeats: Vec<Repeat> = Vec::with_capacity(args.repeats);
     let mut pair: Vec<Repeat> = Vec::new();
-    let (mut host, mut host_stream): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+    let (mut host, mut host_stream, mut host_l2): (Vec<f64>, Vec<f64>, Vec<f64>) = Default::default();
     // The streaming loop's buffers (128 MB), only with `--host-probe`.
     let bufs_stream =
         if args.host_probe > 0 { probe_loops::stream_buffers() } else { [Vec::new(), Vec::new()] };
+    let bufs_l2 = if args.host_probe > 0 { probe_loops::l2_buffers() } else { [Vec::new(), Vec::new()] };
     let (threads, pinned);
     if args.batch == 0 {
         (threads, pinned) = (1, 0);
@@ -277,6 +281,9 @@ fn run(args: &Args) -> Result<Value, String> {
                         let g = probe_loops::stream_job(&bufs_stream, 1);
                         let (one, two) = (probe_loops::timed(1, &g), probe_loops::timed(2, &g));
                         host_stream.push(2.0 * one / two);
+                        let h = probe_loops::stream_job(&bufs_l2, probe_loops::L2_PASSES);
+                        let (one, two) = (probe_loops::timed(1, &h), probe_loops::timed(2, &h));
+                        host_l2.push(2.0 * one / two);
                     }
                 }
             }
@@ -299,6 +306,9 @@ fn run(args: &Args) -> Result<Value, String> {
             "host_stream_speedup_repeats": host_stream,
             "host_stream_speedup_min_median_max": (!host_stream.is_empty()).then(|| probe_loops::min_median_max(&host_stream)),
             "corr_speedup_host_stream": (!host_stream.is_empty()).then(|| correlation(&speedup, &host_stream)),
+            "host_l2_speedup_repeats": host_l2,
+            "host_l2_speedup_min_median_max": (!host_l2.is_empty()).then(|| probe_loops::min_median_max(&host_l2)),
+            "corr_speedup_host_l2": (!host_l2.is_empty()).then(|| correlation(&speedup, &host_l2)),
             "us_per_step": median(&us0),
             "us_per_step_repeats": us0,
             "resets_in_timing": pair.iter().map(|r| r.2).sum::<usize>(),

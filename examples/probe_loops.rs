@@ -49,6 +49,20 @@ pub fn stream_buffers() -> [Vec<f64>; 2] {
     [vec![1.0; STREAM_LEN], vec![2.0; STREAM_LEN]]
 }
 
+/// Entries of each buffer of the cache-resident loop: 256 KB of `f64`, half the L2 of one
+/// core of the README's VM (of the order of what a worker's two envs of the paper's grid
+/// read every dt, ~100 KB each): two threads fit each in its own core's L2, not both in
+/// one shared L2.
+pub const L2_LEN: usize = 1 << 15;
+
+/// Passes of the cache-resident loop per call (1 GB of loads from L2).
+pub const L2_PASSES: u64 = 4000;
+
+/// Two buffers of the cache-resident loop.
+pub fn l2_buffers() -> [Vec<f64>; 2] {
+    [vec![1.0; L2_LEN], vec![2.0; L2_LEN]]
+}
+
 /// `passes` sums over `buf` with four independent accumulators: bound by memory bandwidth.
 pub fn stream(buf: &[f64], passes: u64) -> f64 {
     let mut acc = [0.0f64; 4];
