@@ -77,7 +77,8 @@ def shown(path: Path) -> str:
 
 def probe() -> dict[str, Any]:
     """The host's state (``examples/host_probe.rs``): one thread's and two threads' time of an
-    arithmetic loop and of a cache-bound one, and their speed-ups, over six alternating rounds."""
+    arithmetic loop, a cache-bound one, a streaming one and an L2-resident one, and their
+    speed-ups, over six alternating rounds; and the pool-placement probe."""
     exe = ROOT / "target" / "release" / "examples" / "host_probe"
     return json.loads(run([str(exe), "--rounds", "6", "--iters", "10000000"], capture_output=True).stdout)
 
@@ -226,7 +227,8 @@ def main() -> int:
     m = res["machine"]
     for when, pr in (("before", probe0), ("after", probe1)):
         parts = []
-        loops = (("arithmetic", pr), ("cache-bound", pr["cache"]), ("streaming 64 MB", pr.get("stream")), ("L2-resident 256 KB", pr.get("l2")))
+        loops = (("arithmetic", pr), ("cache-bound", pr["cache"]), ("streaming 64 MB", pr.get("stream")),
+                 ("L2-resident 384 KB", pr.get("l2")))  # fmt: skip
         for label, p in (x for x in loops if x[1]):
             one, two, sp = (p[k] for k in ("one_thread_ms_min_median_max", "two_threads_ms_min_median_max",
                                             "speedup_min_median_max"))  # fmt: skip

@@ -30,7 +30,7 @@
 //!   batch's speed-up moves with what the host gives two threads at that moment; the same
 //!   for the probe's streaming loop (one pass over 64 MB per thread: memory bandwidth),
 //!   `pair.host_stream_speedup_repeats` and `pair.corr_speedup_host_stream`; and for a
-//!   cache-resident loop (256 KB per thread, passes from each core's L2: what two threads
+//!   load-bound loop over 384 KB per thread (three quarters of a core's L2: what two threads
 //!   lose when they share one core's caches), `pair.host_l2_speedup_repeats` and
 //!   `pair.corr_speedup_host_l2`.
 
@@ -281,7 +281,7 @@ fn run(args: &Args) -> Result<Value, String> {
                         let g = probe_loops::stream_job(&bufs_stream, 1);
                         let (one, two) = (probe_loops::timed(1, &g), probe_loops::timed(2, &g));
                         host_stream.push(2.0 * one / two);
-                        let h = probe_loops::stream_job(&bufs_l2, probe_loops::L2_PASSES);
+                        let h = probe_loops::l2_job(&bufs_l2, probe_loops::L2_PASSES);
                         let (one, two) = (probe_loops::timed(1, &h), probe_loops::timed(2, &h));
                         host_l2.push(2.0 * one / two);
                     }

@@ -19,9 +19,9 @@
 //! threads read one buffer each), on one and two threads like the others: it slows, and its
 //! speed-up falls, when the host's neighbours load the memory bus.
 //!
-//! `l2`: the same loop over a 256 KB buffer per thread, read from each core's L2: its
-//! speed-up falls when the two threads share one core's caches (two vCPUs on SMT siblings
-//! of one host core).
+//! `l2`: a load-bound loop (16 accumulators) over a 384 KB buffer per thread, three
+//! quarters of one core's L2: its speed-up falls when the two threads share one core's
+//! caches (two vCPUs on SMT siblings of one host core).
 //!
 //! `placement`: where the OS runs a two-worker rayon pool's job right after the calling
 //! thread has worked alone (as a training loop does between rollouts): the main thread runs
@@ -39,7 +39,7 @@
 mod probe_loops;
 
 use env_core::batch::PinThreads;
-use probe_loops::{l2_buffers, min_median_max, stream_buffers, stream_job, timed, work};
+use probe_loops::{l2_buffers, l2_job, min_median_max, stream_buffers, stream_job, timed, work};
 use rayon::prelude::*;
 use serde_json::json;
 use std::hint::black_box;
@@ -201,9 +201,12 @@ fn main() {
     v["stream"] = rounds_of(rounds, &stream_job(&bufs, passes));
     v["stream"]["passes"] = json!(passes);
     v["stream"]["buffer_bytes"] = json!(probe_loops::STREAM_LEN * 8);
-    let bufs = l2_buffers();
-    v["l2"] = rounds_of(rounds, &stream_job(&bufs, probe_loops::L2_PASSES));
-    v["l2"]["passes"] = json!(probe_loops::L2_PASSES);
+    drop(bufs);
+    // ~1 GB of loads per 10 M arithmetic rounds.
+    let bufs_l2 = l2_buffers();
+    let passes_l2 = (iters * probe_loops::L2_PASSES / 10_000_000).max(1);
+    v["l2"] = rounds_of(rounds, &l2_job(&bufs_l2, passes_l2));
+    v["l2"]["passes"] = json!(passes_l2);
     v["l2"]["buffer_bytes"] = json!(probe_loops::L2_LEN * 8);
     v["placement"] = placement(4 * rounds, iters);
     println!("{v}");

@@ -49,18 +49,32 @@ pub fn stream_buffers() -> [Vec<f64>; 2] {
     [vec![1.0; STREAM_LEN], vec![2.0; STREAM_LEN]]
 }
 
-/// Entries of each buffer of the cache-resident loop: 256 KB of `f64`, half the L2 of one
-/// core of the README's VM (of the order of what a worker's two envs of the paper's grid
-/// read every dt, ~100 KB each): two threads fit each in its own core's L2, not both in
-/// one shared L2.
-pub const L2_LEN: usize = 1 << 15;
+/// Entries of each buffer of the cache-resident loop: 384 KB of `f64`, three quarters of the
+/// L2 of one core of the README's VM (a worker's two envs of the paper's grid read ~100 KB
+/// each every dt): one thread's buffer stays in its core's L2, two threads sharing one core's
+/// L2 (two vCPUs on SMT siblings) cannot both keep theirs there.
+pub const L2_LEN: usize = 3 << 14;
 
-/// Passes of the cache-resident loop per call (1 GB of loads from L2).
-pub const L2_PASSES: u64 = 4000;
+/// Passes of the cache-resident loop per call in `bench_env --host-probe` (~1 GB of loads).
+pub const L2_PASSES: u64 = 2700;
 
 /// Two buffers of the cache-resident loop.
 pub fn l2_buffers() -> [Vec<f64>; 2] {
     [vec![1.0; L2_LEN], vec![2.0; L2_LEN]]
+}
+
+/// `passes` sums over `buf` with 16 independent accumulators (eight two-lane chains, more
+/// than the adders' latency needs): bound by the loads, i.e. by the cache holding `buf`.
+pub fn l2_sum(buf: &[f64], passes: u64) -> f64 {
+    let mut acc = [0.0f64; 16];
+    for _ in 0..passes {
+        for c in buf.chunks_exact(16) {
+            for (a, x) in acc.iter_mut().zip(c) {
+                *a += x;
+            }
+        }
+    }
+    acc.iter().sum()
 }
 
 /// `passes` sums over `buf` with four independent accumulators: bound by memory bandwidth.
@@ -79,9 +93,19 @@ pub fn stream(buf: &[f64], passes: u64) -> f64 {
 /// A closure for [`timed`] streaming through one of `bufs` per call, the buffers handed out
 /// in turn (two threads at once read different buffers).
 pub fn stream_job(bufs: &[Vec<f64>; 2], passes: u64) -> impl Fn() + Sync + '_ {
+    in_turn(bufs, passes, stream)
+}
+
+/// [`stream_job`] with [`l2_sum`]: the cache-resident loop.
+pub fn l2_job(bufs: &[Vec<f64>; 2], passes: u64) -> impl Fn() + Sync + '_ {
+    in_turn(bufs, passes, l2_sum)
+}
+
+/// A closure running `sum` over one of `bufs` per call, the buffers handed out in turn.
+fn in_turn(bufs: &[Vec<f64>; 2], passes: u64, sum: fn(&[f64], u64) -> f64) -> impl Fn() + Sync + '_ {
     let turn = std::sync::atomic::AtomicUsize::new(0);
     move || {
         let i = turn.fetch_add(1, std::sync::atomic::Ordering::Relaxed) % 2;
-        black_box(stream(black_box(&bufs[i]), passes));
+        black_box(sum(black_box(&bufs[i]), passes));
     }
 }

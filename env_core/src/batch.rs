@@ -32,10 +32,11 @@
 //! or on one thread, or whose envs' steps have recently cost less than
 //! [`PARALLEL_MIN_WORK`] in total (a running estimate from the wall time of the last calls,
 //! [`Batch::step`]), steps on the calling thread. The results are the same either way
-//! (each env is independent); only the speed differs. On the pool, worker `w` of `t` steps
-//! the `w`-th of `t` contiguous blocks of envs first, then helps with what is left of the
-//! others: an env is stepped by the same worker from call to call (its filter's state stays
-//! in that CPU's caches) unless a worker starts late.
+//! (each env is independent); only the speed differs. On the pool, worker `w` steps the
+//! `w`-th of contiguous blocks of envs first, then helps with what is left of the others:
+//! an env is stepped by the same worker from call to call unless a worker starts late (its
+//! filter's state then stays in one CPU's caches as long as the OS leaves the worker there;
+//! pinned, always). A call wakes every worker of the pool and returns when each has run.
 //!
 //! The pool's workers can be pinned one per CPU ([`PinThreads`]; default `Off`, as rayon,
 //! OpenMP and PyTorch leave placement to the OS). Left to itself the OS may run both
@@ -533,15 +534,14 @@ impl Batch {
             .zip(actions.chunks(ad))
             .zip(obs.chunks_mut(d).zip(final_obs.chunks_mut(d)))
             .zip(rewards.iter_mut().zip(terminated.iter_mut().zip(truncated.iter_mut())));
-        let results = on_workers(
+        // In env order, whatever the threads' order: `step` returns the lowest failing index.
+        on_workers(
             pool,
             jobs.collect(),
             |i, ((((env, slot), action), (row, final_row)), (reward, (term, trunc)))| {
                 step_one(mode, i, env, slot, action, row, final_row, (reward, term, trunc))
             },
-        );
-        // In env order, whatever the threads' order: `step` returns the lowest failing index.
-        results
+        )
     }
 
     fn check_len(&self, field: &str, got: usize, want: usize) -> Result<()> {
@@ -558,37 +558,45 @@ impl Batch {
 }
 
 /// `f(i, item)` for every item of `items` on the workers of `pool`, the results in item
-/// order. Worker `w` of `t` takes the `w`-th of `t` contiguous blocks of items first, in
-/// order, then what is left of the other blocks, each from its end: with items of similar
-/// cost an env is stepped by the same worker call after call — its filter's state stays in
-/// the caches of that worker's CPU, where rayon's work stealing would hand it to either
-/// worker — and a worker that starts late still has its items taken by the others.
-/// (Measured, README "Ninth round": `Batch(4)` against `Batch(1)` on 2 cores.)
+/// order. Of the pool's `t` workers the first `u = min(t, n)` share the `n` items: worker
+/// `w < u` takes the `w`-th of `u` contiguous blocks first, in order, then what is left of
+/// the other blocks, each from its end; the others return at once. With items of similar
+/// cost an item is run by the same worker call after call (an env's filter state stays in
+/// the caches of that worker's CPU while the OS keeps the worker there — pinned, always),
+/// where rayon's work stealing hands it to whichever worker takes it; a worker that starts
+/// late has its items taken by the others. Every call wakes every worker and returns when
+/// each has run (if only to find nothing left). (Measured, README "Ninth round":
+/// `Batch(4)` against `Batch(1)` on 2 cores.)
 fn on_workers<T: Send, R: Send>(
     pool: &rayon::ThreadPool,
     items: Vec<T>,
     f: impl Fn(usize, T) -> R + Sync,
 ) -> Vec<R> {
-    use std::sync::Mutex;
+    use std::sync::{Mutex, PoisonError};
     let n = items.len();
     let todo: Vec<Mutex<Option<T>>> = items.into_iter().map(|x| Mutex::new(Some(x))).collect();
     let done: Vec<Mutex<Option<R>>> = (0..n).map(|_| Mutex::new(None)).collect();
-    // A poisoned lock is not possible: a panic in `f` ends the broadcast with it.
-    let take = |m: &Mutex<Option<T>>| m.lock().unwrap_or_else(std::sync::PoisonError::into_inner).take();
+    // No lock is held while `f` runs, so none can be poisoned (rayon catches a panic of
+    // `f` in its worker and raises it here once every worker is done).
+    let take = |m: &Mutex<Option<T>>| m.lock().unwrap_or_else(PoisonError::into_inner).take();
     pool.broadcast(|ctx| {
-        let (w, t) = (ctx.index(), ctx.num_threads());
-        let block = |v: usize| v * n / t..(v + 1) * n / t;
-        let others = (1..t).flat_map(|k| block((w + k) % t).rev());
+        let (w, u) = (ctx.index(), ctx.num_threads().min(n));
+        if w >= u {
+            return;
+        }
+        let block = |v: usize| v * n / u..(v + 1) * n / u;
+        let others = (1..u).flat_map(|k| block((w + k) % u).rev());
         for i in block(w).chain(others) {
             if let Some(item) = take(&todo[i]) {
                 let r = f(i, item);
-                *done[i].lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(r);
+                *done[i].lock().unwrap_or_else(PoisonError::into_inner) = Some(r);
             }
         }
     });
-    // Every item was taken by exactly one worker, and each worker ran the whole list.
+    // Every item was taken by exactly one worker, and the first `u` workers ran the whole
+    // list.
     done.into_iter()
-        .map(|m| m.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner).expect("every item run"))
+        .map(|m| m.into_inner().unwrap_or_else(PoisonError::into_inner).expect("every item run"))
         .collect()
 }
 
@@ -677,5 +685,39 @@ mod tests {
             true
         });
         assert_eq!(out, vec![true; 4], "item 0 gave up waiting for item 1");
+    }
+
+    /// The first item of each block waits until every block's first item has started: no
+    /// worker can take another's first item (it is held in its own first), so item `b·n/t`
+    /// is run by worker `b`, and the items of a worker that is not needed (`n < t`) by none.
+    #[test]
+    fn each_blocks_first_item_runs_on_its_own_worker() {
+        for (threads, n) in [(2, 4), (3, 7), (4, 2)] {
+            let pool = pool(threads);
+            let u = threads.min(n);
+            let started = AtomicUsize::new(0);
+            let out = on_workers(&pool, vec![(); n], |i, ()| {
+                let first = (0..u).any(|b| b * n / u == i);
+                if first {
+                    started.fetch_add(1, Ordering::AcqRel);
+                    let start = Instant::now();
+                    while started.load(Ordering::Acquire) < u && start.elapsed() < Duration::from_secs(20) {
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                }
+                (first, rayon::current_thread_index().expect("on a worker"))
+            });
+            for b in 0..u {
+                assert_eq!(out[b * n / u], (true, b), "{threads} threads, {n} items: block {b}");
+            }
+            assert!(out.iter().all(|&(_, w)| w < u), "{threads} threads, {n} items: {out:?}");
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "item 2 failed")]
+    fn a_panic_in_an_item_reaches_the_caller() {
+        let pool = pool(2);
+        on_workers(&pool, vec![(); 4], |i, ()| assert!(i != 2, "item {i} failed"));
     }
 }
