@@ -32,11 +32,12 @@
 //! or on one thread, or whose envs' steps have recently cost less than
 //! [`PARALLEL_MIN_WORK`] in total (a running estimate from the wall time of the last calls,
 //! [`Batch::step`]), steps on the calling thread. The results are the same either way
-//! (each env is independent); only the speed differs. On the pool, worker `w` steps the
-//! `w`-th of contiguous blocks of envs first, then helps with what is left of the others:
-//! an env is stepped by the same worker from call to call unless a worker starts late (its
-//! filter's state then stays in one CPU's caches as long as the OS leaves the worker there;
-//! pinned, always). A call wakes every worker of the pool and returns when each has run.
+//! (each env is independent); only the speed differs. In parallel, each of up to `threads`
+//! participants steps its own contiguous block of envs first, then helps with what is
+//! left of the others: an env is stepped by the same thread from call to call unless one
+//! starts late (its filter's state then stays in one CPU's caches while the OS leaves the
+//! thread there). Unpinned, the calling thread steps the first block itself and only the
+//! other blocks wake pool workers; pinned, every worker is woken and the caller waits.
 //!
 //! The pool's workers can be pinned one per CPU ([`PinThreads`]; default `Off`, as rayon,
 //! OpenMP and PyTorch leave placement to the OS). Left to itself the OS may run both
@@ -409,9 +410,9 @@ impl Batch {
         }
         let none = ResetOptions::default();
         let d = self.obs_dim;
-        let Self { envs, slots, pool, .. } = self;
+        let Self { envs, slots, pool, pinned, .. } = self;
         let jobs = envs.iter_mut().zip(slots.iter_mut()).zip(obs.chunks_mut(d));
-        let results = on_workers(pool, jobs.collect(), |i, ((env, slot), row)| {
+        let results = on_workers(pool, *pinned == 0, jobs.collect(), |i, ((env, slot), row)| {
             if !mask.is_none_or(|m| m[i]) {
                 slot.was_reset = false;
                 slot.has_final = false;
@@ -508,7 +509,7 @@ impl Batch {
     ) -> Vec<Result<()>> {
         let n = self.envs.len();
         let ad = self.action_dim;
-        let Self { envs, slots, final_obs, pool, .. } = self;
+        let Self { envs, slots, final_obs, pool, pinned, .. } = self;
         if serial {
             // On the calling thread: a hand-off to an idle pool worker costs more than a
             // small env's step (tens of µs of wake-up) and gains nothing.
@@ -537,6 +538,7 @@ impl Batch {
         // In env order, whatever the threads' order: `step` returns the lowest failing index.
         on_workers(
             pool,
+            *pinned == 0,
             jobs.collect(),
             |i, ((((env, slot), action), (row, final_row)), (reward, (term, trunc)))| {
                 step_one(mode, i, env, slot, action, row, final_row, (reward, term, trunc))
@@ -557,33 +559,37 @@ impl Batch {
     }
 }
 
-/// `f(i, item)` for every item of `items` on the workers of `pool`, the results in item
-/// order. Of the pool's `t` workers the first `u = min(t, n)` share the `n` items: worker
-/// `w < u` takes the `w`-th of `u` contiguous blocks first, in order, then what is left of
-/// the other blocks, each from its end; the others return at once. With items of similar
-/// cost an item is run by the same worker call after call (an env's filter state stays in
-/// the caches of that worker's CPU while the OS keeps the worker there — pinned, always),
-/// where rayon's work stealing hands it to whichever worker takes it; a worker that starts
-/// late has its items taken by the others. Every call wakes every worker and returns when
-/// each has run (if only to find nothing left). (Measured, README "Ninth round":
-/// `Batch(4)` against `Batch(1)` on 2 cores.)
+/// `f(i, item)` for every item of `items` on the workers of `pool` (and, when `caller_helps`,
+/// on the calling thread), the results in item order.
+///
+/// The `u = min(t, n)` participants (`t` workers of the pool) share the `n` items:
+/// participant `w` takes the `w`-th of `u` contiguous blocks first, in order, then what is
+/// left of the other blocks, each from its end, so one that starts late has its items
+/// taken by the others. With items of similar cost an item is run by the same participant
+/// call after call (an env's filter state stays in one CPU's caches while the OS keeps that
+/// thread there), where rayon's work stealing hands it to whichever worker takes it.
+/// * `caller_helps` (unpinned pools): the calling thread is participant 0 and `u − 1` jobs
+///   are spawned for the others — one woken thread fewer than running threads, so each
+///   woken worker finds an idle CPU instead of queueing behind the caller (README "Ninth
+///   round": a pool job right after the caller worked alone otherwise often ran both
+///   workers on one vCPU of this VM);
+/// * otherwise (pinned workers): one job is broadcast to every worker, worker `w < u` is
+///   participant `w`, the others return at once; the call returns when each has run.
 fn on_workers<T: Send, R: Send>(
     pool: &rayon::ThreadPool,
+    caller_helps: bool,
     items: Vec<T>,
     f: impl Fn(usize, T) -> R + Sync,
 ) -> Vec<R> {
     use std::sync::{Mutex, PoisonError};
     let n = items.len();
+    let u = pool.current_num_threads().min(n);
     let todo: Vec<Mutex<Option<T>>> = items.into_iter().map(|x| Mutex::new(Some(x))).collect();
     let done: Vec<Mutex<Option<R>>> = (0..n).map(|_| Mutex::new(None)).collect();
     // No lock is held while `f` runs, so none can be poisoned (rayon catches a panic of
-    // `f` in its worker and raises it here once every worker is done).
+    // `f` in its worker and raises it here once every job is done).
     let take = |m: &Mutex<Option<T>>| m.lock().unwrap_or_else(PoisonError::into_inner).take();
-    pool.broadcast(|ctx| {
-        let (w, u) = (ctx.index(), ctx.num_threads().min(n));
-        if w >= u {
-            return;
-        }
+    let participate = |w: usize| {
         let block = |v: usize| v * n / u..(v + 1) * n / u;
         let others = (1..u).flat_map(|k| block((w + k) % u).rev());
         for i in block(w).chain(others) {
@@ -592,9 +598,25 @@ fn on_workers<T: Send, R: Send>(
                 *done[i].lock().unwrap_or_else(PoisonError::into_inner) = Some(r);
             }
         }
-    });
-    // Every item was taken by exactly one worker, and the first `u` workers ran the whole
-    // list.
+    };
+    if caller_helps {
+        let participate = &participate;
+        pool.in_place_scope(|s| {
+            for w in 1..u {
+                s.spawn(move |_| participate(w));
+            }
+            if u > 0 {
+                participate(0);
+            }
+        });
+    } else {
+        pool.broadcast(|ctx| {
+            if ctx.index() < u {
+                participate(ctx.index());
+            }
+        });
+    }
+    // Every item was taken by exactly one participant, and each ran the whole list.
     done.into_iter()
         .map(|m| m.into_inner().unwrap_or_else(PoisonError::into_inner).expect("every item run"))
         .collect()
@@ -646,71 +668,90 @@ mod tests {
 
     #[test]
     fn on_workers_runs_every_item_once_and_returns_them_in_order() {
-        for threads in [1, 2, 3] {
-            let pool = pool(threads);
-            for n in 0..8 {
-                let runs: Vec<AtomicUsize> = (0..n).map(|_| AtomicUsize::new(0)).collect();
-                let items: Vec<usize> = (0..n).map(|i| 10 * i).collect();
-                let out = on_workers(&pool, items, |i, x| {
-                    runs[i].fetch_add(1, Ordering::Relaxed);
-                    (i, x + 1)
-                });
-                assert_eq!(
-                    out,
-                    (0..n).map(|i| (i, 10 * i + 1)).collect::<Vec<_>>(),
-                    "{threads} threads, {n} items"
-                );
-                assert!(runs.iter().all(|r| r.load(Ordering::Relaxed) == 1), "{threads} threads, {n} items");
+        for caller_helps in [true, false] {
+            for threads in [1, 2, 3] {
+                let pool = pool(threads);
+                for n in 0..8 {
+                    let runs: Vec<AtomicUsize> = (0..n).map(|_| AtomicUsize::new(0)).collect();
+                    let items: Vec<usize> = (0..n).map(|i| 10 * i).collect();
+                    let out = on_workers(&pool, caller_helps, items, |i, x| {
+                        runs[i].fetch_add(1, Ordering::Relaxed);
+                        (i, x + 1)
+                    });
+                    let what = format!("caller_helps {caller_helps}, {threads} threads, {n} items");
+                    assert_eq!(out, (0..n).map(|i| (i, 10 * i + 1)).collect::<Vec<_>>(), "{what}");
+                    assert!(runs.iter().all(|r| r.load(Ordering::Relaxed) == 1), "{what}");
+                }
             }
         }
     }
 
-    /// Item 0 (the first of worker 0's block) waits until item 1 (the second) has run: only
-    /// another worker taking what worker 0 has not reached ends the call.
+    /// Item 0 (the first of participant 0's block) waits until item 1 (the second) has
+    /// run: only another participant taking what participant 0 has not reached ends the
+    /// call.
     #[test]
-    fn a_blocked_workers_items_are_taken_by_the_other_worker() {
-        let pool = pool(2);
-        let item1_done = AtomicBool::new(false);
-        let out = on_workers(&pool, vec![(); 4], |i, ()| {
-            if i == 0 {
-                let start = Instant::now();
-                while !item1_done.load(Ordering::Acquire) && start.elapsed() < Duration::from_secs(20) {
-                    std::thread::sleep(Duration::from_millis(1));
+    fn a_blocked_participants_items_are_taken_by_another() {
+        for caller_helps in [true, false] {
+            let pool = pool(2);
+            let item1_done = AtomicBool::new(false);
+            let out = on_workers(&pool, caller_helps, vec![(); 4], |i, ()| {
+                if i == 0 {
+                    let start = Instant::now();
+                    while !item1_done.load(Ordering::Acquire) && start.elapsed() < Duration::from_secs(20) {
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                    return item1_done.load(Ordering::Acquire);
                 }
-                return item1_done.load(Ordering::Acquire);
-            }
-            if i == 1 {
-                item1_done.store(true, Ordering::Release);
-            }
-            true
-        });
-        assert_eq!(out, vec![true; 4], "item 0 gave up waiting for item 1");
+                if i == 1 {
+                    item1_done.store(true, Ordering::Release);
+                }
+                true
+            });
+            assert_eq!(out, vec![true; 4], "caller_helps {caller_helps}: item 0 gave up waiting for item 1");
+        }
     }
 
     /// The first item of each block waits until every block's first item has started: no
-    /// worker can take another's first item (it is held in its own first), so item `b·n/t`
-    /// is run by worker `b`, and the items of a worker that is not needed (`n < t`) by none.
+    /// participant can take another's first item (it is held in its own first), so item
+    /// `b·n/u` is run by participant `b` — pinned mode: worker `b`; caller mode: the calling
+    /// thread for block 0, a pool worker for each other block, all distinct threads — and
+    /// the workers not needed (`n < t`) run nothing.
     #[test]
-    fn each_blocks_first_item_runs_on_its_own_worker() {
-        for (threads, n) in [(2, 4), (3, 7), (4, 2)] {
-            let pool = pool(threads);
-            let u = threads.min(n);
-            let started = AtomicUsize::new(0);
-            let out = on_workers(&pool, vec![(); n], |i, ()| {
-                let first = (0..u).any(|b| b * n / u == i);
-                if first {
-                    started.fetch_add(1, Ordering::AcqRel);
-                    let start = Instant::now();
-                    while started.load(Ordering::Acquire) < u && start.elapsed() < Duration::from_secs(20) {
-                        std::thread::sleep(Duration::from_millis(1));
+    fn each_blocks_first_item_runs_on_its_own_participant() {
+        for caller_helps in [true, false] {
+            for (threads, n) in [(2, 4), (3, 7), (4, 2)] {
+                let pool = pool(threads);
+                let u = threads.min(n);
+                let started = AtomicUsize::new(0);
+                let out = on_workers(&pool, caller_helps, vec![(); n], |i, ()| {
+                    let first = (0..u).any(|b| b * n / u == i);
+                    if first {
+                        started.fetch_add(1, Ordering::AcqRel);
+                        let start = Instant::now();
+                        while started.load(Ordering::Acquire) < u && start.elapsed() < Duration::from_secs(20)
+                        {
+                            std::thread::sleep(Duration::from_millis(1));
+                        }
+                    }
+                    (first, rayon::current_thread_index(), std::thread::current().id())
+                });
+                let what = format!("caller_helps {caller_helps}, {threads} threads, {n} items");
+                let firsts: Vec<_> = (0..u).map(|b| out[b * n / u]).collect();
+                assert!(firsts.iter().all(|f| f.0), "{what}: {firsts:?}");
+                let ids: std::collections::HashSet<_> = firsts.iter().map(|f| f.2).collect();
+                assert_eq!(ids.len(), u, "{what}: one thread per block {firsts:?}");
+                for (b, f) in firsts.iter().enumerate() {
+                    if caller_helps {
+                        // Block 0 on the calling thread (not a worker), the others on workers.
+                        assert_eq!(f.1.is_some(), b > 0, "{what}: block {b}");
+                    } else {
+                        assert_eq!(f.1, Some(b), "{what}: block {b}");
                     }
                 }
-                (first, rayon::current_thread_index().expect("on a worker"))
-            });
-            for b in 0..u {
-                assert_eq!(out[b * n / u], (true, b), "{threads} threads, {n} items: block {b}");
+                if !caller_helps {
+                    assert!(out.iter().all(|f| f.1.is_some_and(|w| w < u)), "{what}: {out:?}");
+                }
             }
-            assert!(out.iter().all(|&(_, w)| w < u), "{threads} threads, {n} items: {out:?}");
         }
     }
 
@@ -718,6 +759,13 @@ mod tests {
     #[should_panic(expected = "item 2 failed")]
     fn a_panic_in_an_item_reaches_the_caller() {
         let pool = pool(2);
-        on_workers(&pool, vec![(); 4], |i, ()| assert!(i != 2, "item {i} failed"));
+        on_workers(&pool, true, vec![(); 4], |i, ()| assert!(i != 2, "item {i} failed"));
+    }
+
+    #[test]
+    #[should_panic(expected = "item 2 failed")]
+    fn a_panic_in_an_item_of_a_broadcast_reaches_the_caller() {
+        let pool = pool(2);
+        on_workers(&pool, false, vec![(); 4], |i, ()| assert!(i != 2, "item {i} failed"));
     }
 }
