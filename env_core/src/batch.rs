@@ -37,7 +37,8 @@
 //! left of the others: an env is stepped by the same thread from call to call unless one
 //! starts late (its filter's state then stays in one CPU's caches while the OS leaves the
 //! thread there). Unpinned, the calling thread steps the first block itself and only the
-//! other blocks wake pool workers; pinned, every worker is woken and the caller waits.
+//! other blocks are handed to pool workers; with any worker pinned, every worker is woken
+//! and the caller waits.
 //!
 //! The pool's workers can be pinned one per CPU ([`PinThreads`]; default `Off`, as rayon,
 //! OpenMP and PyTorch leave placement to the OS). Left to itself the OS may run both
@@ -569,11 +570,12 @@ impl Batch {
 /// call after call (an env's filter state stays in one CPU's caches while the OS keeps that
 /// thread there), where rayon's work stealing hands it to whichever worker takes it.
 /// * `caller_helps` (unpinned pools): the calling thread is participant 0 and `u − 1` jobs
-///   are spawned for the others — one woken thread fewer than running threads, so each
-///   woken worker finds an idle CPU instead of queueing behind the caller (README "Ninth
-///   round": a pool job right after the caller worked alone otherwise often ran both
-///   workers on one vCPU of this VM);
-/// * otherwise (pinned workers): one job is broadcast to every worker, worker `w < u` is
+///   are spawned for the others — one worker fewer is handed work than threads run, so
+///   the worker that takes a job mostly finds an idle CPU instead of queueing behind the
+///   caller (README "Ninth round": a pool job right after the caller worked alone
+///   otherwise often ran both workers on one vCPU of this VM). Rayon may still wake the
+///   pool's spare worker for a few yields when a job is taken; it finds nothing to do;
+/// * otherwise (some worker pinned): one job is broadcast to every worker, worker `w < u` is
 ///   participant `w`, the others return at once; the call returns when each has run.
 fn on_workers<T: Send, R: Send>(
     pool: &rayon::ThreadPool,
@@ -587,7 +589,8 @@ fn on_workers<T: Send, R: Send>(
     let todo: Vec<Mutex<Option<T>>> = items.into_iter().map(|x| Mutex::new(Some(x))).collect();
     let done: Vec<Mutex<Option<R>>> = (0..n).map(|_| Mutex::new(None)).collect();
     // No lock is held while `f` runs, so none can be poisoned (rayon catches a panic of
-    // `f` in its worker and raises it here once every job is done).
+    // `f`, in a worker or in the caller's own part of the scope, and raises it here once
+    // every participant is done).
     let take = |m: &Mutex<Option<T>>| m.lock().unwrap_or_else(PoisonError::into_inner).take();
     let participate = |w: usize| {
         let block = |v: usize| v * n / u..(v + 1) * n / u;
@@ -616,7 +619,7 @@ fn on_workers<T: Send, R: Send>(
             }
         });
     }
-    // Every item was taken by exactly one participant, and each ran the whole list.
+    // Every item was taken by exactly one participant, and each visited every index.
     done.into_iter()
         .map(|m| m.into_inner().unwrap_or_else(PoisonError::into_inner).expect("every item run"))
         .collect()
@@ -753,6 +756,14 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Item 0 is the calling thread's own first item in caller mode.
+    #[test]
+    #[should_panic(expected = "item 0 failed")]
+    fn a_panic_in_the_callers_own_item_reaches_the_caller() {
+        let pool = pool(2);
+        on_workers(&pool, true, vec![(); 4], |i, ()| assert!(i != 0, "item {i} failed"));
     }
 
     #[test]
