@@ -63,12 +63,11 @@ pub fn l2_buffers() -> [Vec<f64>; 2] {
     [vec![1.0; L2_LEN], vec![2.0; L2_LEN]]
 }
 
-/// `passes` sums over `buf` with 16 independent accumulators (eight two-lane chains, more
-/// than the adders' latency needs): bound by the loads, i.e. by the cache holding `buf`.
-pub fn l2_sum(buf: &[f64], passes: u64) -> f64 {
-    let mut acc = [0.0f64; 16];
+/// `passes` sums over `buf` with `K` independent accumulators, summed at the end.
+fn sum_passes<const K: usize>(buf: &[f64], passes: u64) -> f64 {
+    let mut acc = [0.0f64; K];
     for _ in 0..passes {
-        for c in buf.chunks_exact(16) {
+        for c in buf.chunks_exact(K) {
             for (a, x) in acc.iter_mut().zip(c) {
                 *a += x;
             }
@@ -77,17 +76,16 @@ pub fn l2_sum(buf: &[f64], passes: u64) -> f64 {
     acc.iter().sum()
 }
 
-/// `passes` sums over `buf` with four independent accumulators: bound by memory bandwidth.
+/// [`sum_passes`] with 16 accumulators (eight two-lane chains, more than the adders'
+/// latency needs): bound by the loads, i.e. by the cache holding `buf`.
+pub fn l2_sum(buf: &[f64], passes: u64) -> f64 {
+    sum_passes::<16>(buf, passes)
+}
+
+/// [`sum_passes`] with four accumulators: bound by memory bandwidth over a buffer larger
+/// than the caches.
 pub fn stream(buf: &[f64], passes: u64) -> f64 {
-    let mut acc = [0.0f64; 4];
-    for _ in 0..passes {
-        for c in buf.chunks_exact(4) {
-            for (a, x) in acc.iter_mut().zip(c) {
-                *a += x;
-            }
-        }
-    }
-    acc.iter().sum()
+    sum_passes::<4>(buf, passes)
 }
 
 /// A closure for [`timed`] streaming through one of `bufs` per call, the buffers handed out
