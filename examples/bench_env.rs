@@ -22,7 +22,10 @@
 //!   robust to a noisy host. Both batches are built and warmed up, then timed in
 //!   alternation, repeat by repeat (the side going first alternates), so that each pair of
 //!   repeats shares the host's state; `pair.speedup_repeats[i]` is the `K0` batch's µs per
-//!   env step of pair `i` over the main batch's, reported as min–median–max.
+//!   env step of pair `i` over the main batch's, reported as min–median–max. The order is
+//!   `K K0 | K0 K | K K0 | …`, so the main batch of an even pair follows its own block and
+//!   that of an odd pair follows two `K0` blocks: `pair.speedup_median_even_odd` is the
+//!   median of each (what a batch pays after idling while the other ran).
 //! * `--host-probe N` (with `--pair`): after each pair, the host probe's arithmetic loop
 //!   (`examples/probe_loops.rs`, `N` rounds) on one thread and on two at once;
 //!   `pair.host_speedup_repeats[i]` is its two-thread speed-up right after pair `i`, and
@@ -298,6 +301,10 @@ fn run(args: &Args) -> Result<Value, String> {
         let lo = speedup.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = speedup.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let host_mmm = (!host.is_empty()).then(|| probe_loops::min_median_max(&host));
+        let even_odd = [0, 1].map(|parity| {
+            let side: Vec<f64> = speedup.iter().skip(parity).step_by(2).copied().collect();
+            (!side.is_empty()).then(|| median(&side))
+        });
         json!({
             "batch": args.pair,
             "host_speedup_repeats": host,
@@ -314,6 +321,7 @@ fn run(args: &Args) -> Result<Value, String> {
             "resets_in_timing": pair.iter().map(|r| r.2).sum::<usize>(),
             "speedup_repeats": speedup,
             "speedup_min_median_max": [lo, median(&speedup), hi],
+            "speedup_median_even_odd": even_odd,
         })
     });
     Ok(json!({
