@@ -31,8 +31,14 @@ for r in $(seq 1 "$rounds"); do
             --out "$out/seg_${side}_$r.json" > "$out/seg_${side}_$r.txt" 2>&1
         "${bin[$side]}/bench_env" --steps 40 --warmup 2 --repeats 3 > "$out/env_${side}_$r.json"
         for pin in off auto; do
-            "${bin[$side]}/bench_env" --batch 4 --pair 1 --steps 32 --warmup 1 --repeats 16 --pin "$pin" \
-                > "$out/vec_${pin}_${side}_$r.json" 2> /dev/null || rm -f "$out/vec_${pin}_${side}_$r.json"
+            vec_out="$out/vec_${pin}_${side}_$r.json"
+            if [ "$side" = old ]; then
+                # An old bench_env may predate --pair / --pin: its rows become n/a.
+                "${bin[$side]}/bench_env" --batch 4 --pair 1 --steps 32 --warmup 1 --repeats 16 --pin "$pin" \
+                    > "$vec_out" 2> /dev/null || rm -f "$vec_out"
+            else
+                "${bin[$side]}/bench_env" --batch 4 --pair 1 --steps 32 --warmup 1 --repeats 16 --pin "$pin" > "$vec_out"
+            fi
         done
     done
 done

@@ -225,6 +225,13 @@ fn warm_batch(cfg: &EnvConfig, args: &Args, n: usize) -> Result<(Batch, BatchBuf
     Ok((batch, bufs))
 }
 
+/// Two-thread speed-up of `f` right now (`--host-probe`): `2 ×` one thread's time over two
+/// threads' (each thread runs `f()` once).
+fn speedup_once(f: &(dyn Fn() + Sync)) -> f64 {
+    let one = probe_loops::timed(1, f);
+    2.0 * one / probe_loops::timed(2, f)
+}
+
 fn run(args: &Args) -> Result<Value, String> {
     let base = EnvConfig::named(&args.scenario).map_err(|e| e.to_string())?;
     let cfg = with_overrides(&base, &args.overrides).map_err(|e| e.to_string())?;
@@ -241,9 +248,8 @@ fn run(args: &Args) -> Result<Value, String> {
     let mut pair: Vec<Repeat> = Vec::new();
     let (mut host, mut host_stream, mut host_l2): (Vec<f64>, Vec<f64>, Vec<f64>) = Default::default();
     // The streaming loop's buffers (128 MB), only with `--host-probe`.
-    let bufs_stream =
-        if args.host_probe > 0 { probe_loops::stream_buffers() } else { [Vec::new(), Vec::new()] };
-    let bufs_l2 = if args.host_probe > 0 { probe_loops::l2_buffers() } else { [Vec::new(), Vec::new()] };
+    let probe_bufs = |len| probe_loops::buffers(if args.host_probe > 0 { len } else { 0 });
+    let (bufs_stream, bufs_l2) = (probe_bufs(probe_loops::STREAM_LEN), probe_bufs(probe_loops::L2_LEN));
     let (threads, pinned);
     if args.batch == 0 {
         (threads, pinned) = (1, 0);
@@ -279,14 +285,9 @@ fn run(args: &Args) -> Result<Value, String> {
                         let f = || {
                             black_box(probe_loops::work(black_box(args.host_probe)));
                         };
-                        let (one, two) = (probe_loops::timed(1, &f), probe_loops::timed(2, &f));
-                        host.push(2.0 * one / two);
-                        let g = probe_loops::stream_job(&bufs_stream, 1);
-                        let (one, two) = (probe_loops::timed(1, &g), probe_loops::timed(2, &g));
-                        host_stream.push(2.0 * one / two);
-                        let h = probe_loops::l2_job(&bufs_l2, probe_loops::L2_PASSES);
-                        let (one, two) = (probe_loops::timed(1, &h), probe_loops::timed(2, &h));
-                        host_l2.push(2.0 * one / two);
+                        host.push(speedup_once(&f));
+                        host_stream.push(speedup_once(&probe_loops::stream_job(&bufs_stream, 1)));
+                        host_l2.push(speedup_once(&probe_loops::l2_job(&bufs_l2, probe_loops::L2_PASSES)));
                     }
                 }
             }

@@ -39,7 +39,7 @@
 mod probe_loops;
 
 use env_core::batch::PinThreads;
-use probe_loops::{l2_buffers, l2_job, min_median_max, stream_buffers, stream_job, timed, work};
+use probe_loops::{buffers, l2_job, min_median_max, stream_job, timed, work};
 use rayon::prelude::*;
 use serde_json::json;
 use std::hint::black_box;
@@ -196,14 +196,14 @@ fn main() {
     v["cache"]["loads"] = json!(loads);
     v["cache"]["buffer_bytes"] = json!(CHASE_LEN * 4);
     // One pass over 64 MB per 5 M arithmetic rounds (~6 ms at 10 GB/s).
-    let bufs = stream_buffers();
+    let bufs = buffers(probe_loops::STREAM_LEN);
     let passes = (iters / 5_000_000).max(1);
     v["stream"] = rounds_of(rounds, &stream_job(&bufs, passes));
     v["stream"]["passes"] = json!(passes);
     v["stream"]["buffer_bytes"] = json!(probe_loops::STREAM_LEN * 8);
     drop(bufs);
     // ~1 GB of loads per 10 M arithmetic rounds.
-    let bufs_l2 = l2_buffers();
+    let bufs_l2 = buffers(probe_loops::L2_LEN);
     let passes_l2 = (iters * probe_loops::L2_PASSES / 10_000_000).max(1);
     v["l2"] = rounds_of(rounds, &l2_job(&bufs_l2, passes_l2));
     v["l2"]["passes"] = json!(passes_l2);

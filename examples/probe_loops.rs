@@ -44,9 +44,10 @@ pub fn min_median_max(xs: &[f64]) -> [f64; 3] {
 /// README's VM, so every pass comes from memory.
 pub const STREAM_LEN: usize = 1 << 23;
 
-/// Two buffers of the streaming loop (one per thread of a two-thread round).
-pub fn stream_buffers() -> [Vec<f64>; 2] {
-    [vec![1.0; STREAM_LEN], vec![2.0; STREAM_LEN]]
+/// Two buffers of `len` entries, one per thread of a two-thread round ([`STREAM_LEN`] for
+/// the streaming loop, [`L2_LEN`] for the cache-resident one).
+pub fn buffers(len: usize) -> [Vec<f64>; 2] {
+    [vec![1.0; len], vec![2.0; len]]
 }
 
 /// Entries of each buffer of the cache-resident loop: 384 KB of `f64`, three quarters of the
@@ -57,11 +58,6 @@ pub const L2_LEN: usize = 3 << 14;
 
 /// Passes of the cache-resident loop per call in `bench_env --host-probe` (~1 GB of loads).
 pub const L2_PASSES: u64 = 2700;
-
-/// Two buffers of the cache-resident loop.
-pub fn l2_buffers() -> [Vec<f64>; 2] {
-    [vec![1.0; L2_LEN], vec![2.0; L2_LEN]]
-}
 
 /// `passes` sums over `buf` with `K` independent accumulators, summed at the end.
 fn sum_passes<const K: usize>(buf: &[f64], passes: u64) -> f64 {
