@@ -17,7 +17,7 @@ NEXTEST := $(shell $(CARGO) nextest --version >/dev/null 2>&1 && echo yes)
 # mid-segment failure and panic tests.
 TEST_FEATURES := --features env_core/fault-injection,env_server/fault-injection
 
-.PHONY: debug-stack-test bench-ab bench-remote bench-criterion fixtures bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
+.PHONY: formation-tables debug-stack-test bench-ab bench-remote bench-criterion fixtures bench-numpy bench-python figures study help demo test lint fmt fmt-check clippy rust-test doc-test examples-smoke py-test develop stubs bench venv fig2 clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-15s %s\n", $$1, $$2}'
@@ -59,6 +59,8 @@ examples-smoke: venv ## Run every example briefly and plot its output (into targ
 	$(CARGO) run $(PROFILE) --locked -p baselines --example fig3 -- --out target/smoke/fig3.json > /dev/null
 	$(VPY) examples/plot_fig3.py --json target/smoke/fig3.json --out target/smoke/fig3.png
 	$(CARGO) run $(PROFILE) --locked -p baselines --example rollout -- --policy planner --seeds 0..1 --out target/smoke/rollout.jsonl > /dev/null
+	$(CARGO) run $(PROFILE) --locked -p baselines --example formation_table -- --scenario adaptive --r-bins 2 --v-bins 1 --mu-bins 1 --truths-per-cell 2 --rho-grid 0,80 --radius-grid 10 --out target/smoke/table.json > /dev/null
+	$(CARGO) run $(PROFILE) --locked -p baselines --example eig_spread -- --episodes 1 --decisions 0 --draws 2,4 --streams 2 > /dev/null
 	$(CARGO) run $(PROFILE) --locked -p env_core --example bench_segment -- --repeats 1 --generic-steps 1 --planner-repeats 0 --out target/smoke/bench_segment.json > /dev/null
 	$(CARGO) run $(PROFILE) --locked -p env_core --example bench_env -- --steps 2 --warmup 0 --overrides '{"t_opt": 0.1, "t_final": 1000.0}' > /dev/null
 	$(CARGO) run $(PROFILE) --locked -p env_core --example bench_env -- --steps 2 --warmup 0 --repeats 2 --batch 2 --pair 1 --pin on --host-probe 1000 --overrides '{"t_opt": 0.1, "t_final": 1000.0}' > /dev/null
@@ -115,9 +117,16 @@ figures: fig2 venv ## Figs. 2, 3, 5, 7, 8 under out/ (JSON + PNG)
 	$(CARGO) run $(PROFILE) --locked -p baselines --example fig78
 	$(VPY) examples/plot_fig78.py
 
-study: develop ## The planner benchmark: every policy, trained agent and (adaptive) the oracle on held-out seeds of each scenario: out/benchmark.{json,md,png}
-	$(CARGO) run $(PROFILE) --locked -p baselines --example scenario_study -- --scenario adaptive --seeds 2000000..2000050 --rho-grid 0:80:10 --radius-grid 5,10 --oracle-seeds 4 --no-planner --out out/scenario_study_adaptive_heldout.json
-	$(VPY) examples/benchmark_policies.py --agents-everywhere --oracle adaptive=out/scenario_study_adaptive_heldout.json --out out/benchmark.json
+# The benchmark's scenarios (`make study SCENARIOS=all` adds paper and random) and seeds.
+SCENARIOS ?= adaptive,hard
+STUDY_SEEDS ?= 50
+study: develop ## The benchmark: every classical policy, trained agent and (adaptive) the oracle on held-out seeds: out/benchmark.{json,md,png}, bench/benchmark_summary.json
+	$(CARGO) run $(PROFILE) --locked -p baselines --example scenario_study -- --scenario adaptive --seeds 2000000..$$((2000000 + $(STUDY_SEEDS))) --rho-grid 0:80:10 --radius-grid 5,10 --oracle-seeds 4 --no-planner --out out/scenario_study_adaptive_heldout.json
+	$(VPY) examples/benchmark_policies.py --scenarios $(SCENARIOS) --seeds $(STUDY_SEEDS) --agents-everywhere --oracle adaptive=out/scenario_study_adaptive_heldout.json --summary bench/benchmark_summary.json --out out/benchmark.json
+
+formation-tables: ## Rebuild the formation tables of the ce / bayes policies (baselines/tables/*.json, ~10 min)
+	$(CARGO) run $(PROFILE) --locked -p baselines --example formation_table -- --scenario adaptive
+	$(CARGO) run $(PROFILE) --locked -p baselines --example formation_table -- --scenario hard
 
 policy-study: ## The 20-seed paper-scenario policy study (Rust): out/policy_study.{json,md}
 	$(CARGO) run $(PROFILE) --locked -p baselines --example policy_study

@@ -8,7 +8,11 @@ R = 10), ``planner_rho_R`` (the planner over ρ × R ∈ {5, 10, 20, 40} and the
 within the bounds), ``hysteresis:M`` (the
 planner that leaves its formation only for an optimum ``M`` decades of ξ better),
 ``fixed:RHO,R``, ``fixed_best`` (the scenario's best single fixed formation found by
-``examples/scenario_study.rs`` on seeds 0..50), ``random:SEED``, and every trained agent under ``--models`` (a folder with
+``examples/scenario_study.rs`` on seeds 0..50), ``random:SEED``, the policies that read the
+posterior — ``ce`` (certainty equivalence on the scenario's formation table), ``bayes`` (the
+table under the posterior, QMDP-style), ``eig[:K]`` (greedy expected information gain),
+``planner_avg[:K]`` (the planner's log ξ averaged over K posterior draws); ``ce`` and ``bayes``
+only where a table is shipped (``vortex_gym.baselines.formation_tables()``) — and every trained agent under ``--models`` (a folder with
 ``run.json`` and ``model.zip``, see ``vortex_gym.train``) whose scenario matches — or all of
 them with ``--agents-everywhere`` (how a policy trained on one scenario does on the others with
 as many vehicles: the observation's length depends on N) —
@@ -20,6 +24,14 @@ With ``--oracle SCENARIO=PATH`` (a JSON of ``examples/scenario_study.rs`` run on
 ``--seeds 2000000..2000050``), the row ``oracle:K`` flies, per seed, the fixed formation the
 study's truth-aware oracle chose on K *other* noise seeds with that seed's truth: a diagnostic
 that reads the truth, never a policy; its mission-mean errors are checked against the study's.
+
+**The selected agent.** Before the benchmark's seeds are flown, every agent row of a scenario
+flies ``--validation-seeds`` episodes on seeds 1 500 000 + k (disjoint from the training-time
+evaluation, 1 000 000 + k, and from the benchmark's); the agent row with the least mean
+mission-mean error there is the scenario's *selected agent*, the one that stands for "learned".
+The strongest classical baseline is the classical row (fixed formations included) with the
+least mean on the benchmark's own seeds: a choice among many rows on the scored seeds, which
+favours the classical side (the agent gets no such choice), kept on purpose.
 
 Every policy flies one episode per seed, the same seeds for every policy (the same truth,
 start, initial estimate and measurement noise): the comparison is paired. The seeds start at
@@ -64,13 +76,27 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 import vortex_gym
-from vortex_gym.baselines import FixedPolicy, HysteresisPlanner, ObservabilityPlanner, RandomPolicy
+from vortex_gym.baselines import (
+    AveragedPlanner,
+    BayesTablePolicy,
+    CertaintyEquivalentPolicy,
+    FixedPolicy,
+    HysteresisPlanner,
+    InformationGainPolicy,
+    ObservabilityPlanner,
+    RandomPolicy,
+    formation_tables,
+)
 
 IDS = {"paper": "vortex_gym/VortexSamplingPaper-v0", "random": "vortex_gym/VortexSampling-v0"}
 for _name, _id in (("hard", "vortex_gym/VortexSamplingHard-v0"), ("adaptive", "vortex_gym/VortexSamplingAdaptive-v0")):
     if _id in vortex_gym.ENV_IDS:
         IDS[_name] = _id
-DEFAULT_POLICIES = "planner,hysteresis:1,planner_rho_R,fixed_best,fixed:0,10,fixed:40,10,fixed:80,10,random:0"
+DEFAULT_POLICIES = (
+    "planner,hysteresis:1,planner_rho_R,planner_avg,ce,bayes,eig,fixed_best,fixed:0,10,fixed:40,10,fixed:80,10,random:0"
+)
+#: First validation seed of the agent selection (disjoint from training's evaluation and the benchmark's).
+VALIDATION_BASE = 1_500_000
 #: The best single fixed formation (ρ, R) of each scenario by mission-mean error, chosen by
 #: the scenario study (examples/scenario_study.rs, seeds 0..50 — disjoint from the seeds here).
 BEST_FIXED = {"paper": (50.0, 40.0), "random": (50.0, 40.0), "hard": (40.0, 10.0), "adaptive": (80.0, 10.0)}
@@ -116,6 +142,14 @@ def make_policy(spec: str, venv: Any, scenario: str) -> Any:
         radii = sorted({r for r in (lo, 5.0, 10.0, 20.0, 40.0, hi) if lo <= r <= hi})
         return ObservabilityPlanner(venv, radius=radii)
     kind, _, arg = spec.partition(":")
+    if kind == "ce":
+        return CertaintyEquivalentPolicy(venv, arg or scenario)
+    if kind == "bayes":
+        return BayesTablePolicy(venv, arg or scenario)
+    if kind == "eig":
+        return InformationGainPolicy(venv, int(arg)) if arg else InformationGainPolicy(venv)
+    if kind == "planner_avg":
+        return AveragedPlanner(venv, int(arg)) if arg else AveragedPlanner(venv)
     if kind == "hysteresis":
         return PerEnv(venv, lambda: HysteresisPlanner(venv, float(arg or 1.0)))
     if kind == "fixed":
@@ -255,13 +289,19 @@ def is_classical(name: str) -> bool:
     return not name.startswith(("agent", "oracle"))
 
 
-def versus(results: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def strongest_classical(results: dict[str, dict[str, Any]]) -> str | None:
+    """The classical row (fixed formations included) of least mean mission-mean error."""
+    classical = {k: float(np.mean(r["mean_error"])) for k, r in results.items() if is_classical(k)}
+    return min(classical, key=classical.__getitem__) if classical else None
+
+
+def versus(results: dict[str, dict[str, Any]], selected: str | None = None) -> dict[str, Any]:
     """Every agent's mission-mean error against the strongest classical baseline of the
     scenario (the lowest mean among the baselines flown) and against the oracle row, paired
     per seed: mean difference with its BCa interval, relative gain 1 − agent / reference,
-    win / tie / loss."""
-    classical = {k: np.mean(r["mean_error"]) for k, r in results.items() if is_classical(k)}
-    refs = {"strongest classical": min(classical, key=classical.get)} if classical else {}
+    win / tie / loss. The selected agent (chosen on the validation seeds) is marked."""
+    best = strongest_classical(results)
+    refs = {"strongest classical": best} if best else {}
     oracle = [k for k in results if k.startswith("oracle")]
     if oracle:
         refs["oracle"] = oracle[0]
@@ -275,9 +315,86 @@ def versus(results: dict[str, dict[str, Any]]) -> dict[str, Any]:
             wins, ties = int((d < -TOL).sum()), int((np.abs(d) <= TOL).sum())
             out.setdefault(name, {})[label] = {
                 "reference": ref, "mean_diff": float(d.mean()), "ci": bca(d), "gain": float(1 - a.mean() / b.mean()),
-                "wins": wins, "ties": ties, "losses": len(d) - wins - ties,
+                "wins": wins, "ties": ties, "losses": len(d) - wins - ties, "selected": name == selected,
             }  # fmt: skip
     return out
+
+
+def headline_of(scenario: str, results: dict[str, dict[str, Any]], vs: dict[str, Any], selection: dict[str, Any]) -> dict[str, Any]:
+    """What the README states per scenario: the strongest classical row, the selected agent
+    and how they compare, and the best row overall (the diagnostic oracle excluded)."""
+    def row(name: str) -> dict[str, Any]:
+        x = np.array(results[name]["mean_error"])
+        return {"name": name, "mission_mean": float(x.mean()), "ci": bca(x)}
+
+    means = {k: float(np.mean(r["mean_error"])) for k, r in results.items() if not k.startswith("oracle")}
+    best = strongest_classical(results)
+    out: dict[str, Any] = {
+        "strongest_classical": row(best) if best else None,
+        "best_overall": min(means, key=means.__getitem__) if means else None,
+        "selected_agent": None,
+    }
+    chosen = selection.get("selected") if selection else None
+    if chosen and chosen in results:
+        out["selected_agent"] = {**row(chosen), "validation_mission_mean": selection["scores"][chosen],
+                                 "validation": selection, **vs.get(chosen, {})}  # fmt: skip
+    oracle = [k for k in results if k.startswith("oracle")]
+    if oracle:
+        out["oracle"] = row(oracle[0])
+    return out
+
+
+def table_for(spec: str, scenario: str) -> bool:
+    """Whether a ``ce`` / ``bayes`` row has its table (the scenario's, or the one named)."""
+    return (spec.partition(":")[2] or scenario) in formation_tables()
+
+
+def row_name(spec: str, scenario: str) -> str:
+    """The row's name: the policy with its settings spelled out (``ce`` → ``ce:adaptive``)."""
+    import inspect
+
+    kind, _, arg = spec.partition(":")
+    if kind in ("agent", "agent_best"):
+        return f"{kind}:{Path(arg).name}"
+    if spec == "fixed_best":
+        return "fixed_best:{:g},{:g}".format(*BEST_FIXED[scenario])
+    if spec == "oracle":
+        return f"oracle:{ORACLES[scenario]['oracle_seeds']} (diagnostic)"
+    if kind in ("ce", "bayes") and not arg:
+        return f"{kind}:{scenario}"
+    defaults = {"eig": InformationGainPolicy, "planner_avg": AveragedPlanner}
+    if kind in defaults and not arg:
+        return f"{kind}:{inspect.signature(defaults[kind]).parameters['draws'].default}"
+    return spec
+
+
+def progress(items: list[str], scenario: str) -> Any:
+    """A tqdm bar over the rows when stderr is a terminal; the plain list otherwise (each
+    row then prints its one-line summary)."""
+    if not sys.stderr.isatty():
+        return items
+    from tqdm import tqdm
+
+    return tqdm(items, desc=scenario, unit="row", file=sys.stderr)
+
+
+def validation_seeds(args: argparse.Namespace) -> list[int]:
+    return list(range(VALIDATION_BASE, VALIDATION_BASE + args.validation_seeds))
+
+
+def select_agent(scenario: str, specs: list[str], args: argparse.Namespace, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Flies every agent row on the validation seeds and names the one of least mean
+    mission-mean error (module docs); ``{}`` without agents or validation seeds."""
+    seeds = validation_seeds(args)
+    if not specs or not seeds:
+        return {}
+    scores = {}
+    for spec in specs:
+        scores[row_name(spec, scenario)] = float(np.mean(run_policy(scenario, spec, seeds, env_kwargs)["mean_error"]))
+    selected = min(scores, key=scores.__getitem__)
+    print(f"[{scenario}] selected agent (validation seeds {seeds[0]}..{seeds[-1] + 1}): {selected} "
+          f"({scores[selected]:.4f})", file=sys.stderr, flush=True)  # fmt: skip
+    return {"selected": selected, "scores": scores, "seeds": f"{seeds[0]}..{seeds[-1] + 1}"}
 
 
 def versus_table(scenario: str, vs: dict[str, Any]) -> str:
@@ -291,8 +408,9 @@ def versus_table(scenario: str, vs: dict[str, Any]) -> str:
     ]
     for name, rows in vs.items():
         for label, v in rows.items():
+            mark = " (selected)" if v.get("selected") else ""
             lines.append(
-                f"| {name} | {label}: {v['reference']} | {100 * v['gain']:+.1f} % | {v['mean_diff']:+.4f} "
+                f"| {name}{mark} | {label}: {v['reference']} | {100 * v['gain']:+.1f} % | {v['mean_diff']:+.4f} "
                 f"[{v['ci'][0]:+.4f}, {v['ci'][1]:+.4f}] | {v['wins']}/{v['ties']}/{v['losses']} |"
             )
     return "\n".join(lines)
@@ -319,28 +437,67 @@ def table(scenario: str, summary: dict[str, Any], n: int) -> str:
     return "\n".join(lines)
 
 
-def plot(results: dict[str, dict[str, dict[str, Any]]], path: Path) -> None:
+def family(name: str) -> str:
+    """The family of a row, for the plot's selection: the planner and its variants, fixed
+    formations, the table policies, information gain, random, agents, the oracle."""
+    kind = name.partition(":")[0]
+    return {
+        "planner": "planner", "hysteresis": "planner", "planner_rho_R": "planner", "planner_avg": "planner",
+        "fixed": "fixed", "fixed_best": "fixed", "ce": "table", "bayes": "table", "eig": "eig",
+        "random": "random", "agent": "agent", "agent_best": "agent",
+    }.get(kind, "oracle" if kind.startswith("oracle") else kind)  # fmt: skip
+
+
+#: Rows drawn per family and panel (the best by mean mission-mean error); the table has all.
+PER_FAMILY = {"planner": 2, "fixed": 1, "table": 2, "eig": 1, "random": 1, "agent": 2, "oracle": 1}
+
+
+def plot_rows(res: dict[str, Any]) -> list[str]:
+    """The rows a panel draws: the best few of each family (``PER_FAMILY``)."""
+    by: dict[str, list[str]] = {}
+    for name in sorted(res, key=lambda k: float(np.mean(res[k]["mean_error"]))):
+        by.setdefault(family(name), []).append(name)
+    return [n for fam, names in by.items() for n in names[: PER_FAMILY.get(fam, 1)]]
+
+
+def plot(results: dict[str, dict[str, dict[str, Any]]], path: Path, select: bool = True) -> None:
+    """Error versus mission time, one panel per scenario: the best few rows per family
+    (every row with ``select=False``), one colour per policy across the panels, the legend
+    below the panels."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(results), figsize=(5.5 * len(results), 4.2), squeeze=False)
+    drawn = {sc: (plot_rows(res) if select else list(res)) for sc, res in results.items()}
+    names = sorted({n for rows in drawn.values() for n in rows}, key=lambda n: (family(n), n))
+    cmap = plt.get_cmap("tab20" if len(names) > 10 else "tab10")
+    colour = {n: cmap(i % cmap.N) for i, n in enumerate(names)}
+    style = {"agent": "-", "oracle": ":", "table": "-", "eig": "-."}
+    fig, axes = plt.subplots(1, len(results), figsize=(5.5 * len(results), 4.6), squeeze=False)
     for ax, (scenario, res) in zip(axes[0], results.items()):
-        for name, r in res.items():
+        for name in drawn[scenario]:
+            r = res[name]
             err = np.array(r["error_curve"])
             t = np.array(r["t"])
             m = err.mean(axis=0)
             half = 1.96 * err.std(axis=0, ddof=1) / np.sqrt(len(err)) if len(err) > 1 else 0 * m
-            (line,) = ax.plot(t, m, label=name, lw=1.4)
-            ax.fill_between(t, np.maximum(m - half, 1e-6), m + half, color=line.get_color(), alpha=0.15)
+            lw = 2.0 if family(name) in ("agent", "table", "eig") else 1.3
+            ax.plot(t, m, label=name, lw=lw, color=colour[name], ls=style.get(family(name), "--"))
+            ax.fill_between(t, np.maximum(m - half, 1e-6), m + half, color=colour[name], alpha=0.10)
         ax.set_yscale("log")
         ax.set_xlabel("mission time (s)")
         ax.set_ylabel("normalised error ‖(Ω̂ − Ω)/span‖")
         ax.set_title(f"{scenario}: mean over seeds, 95 % band")
         ax.axhline(BAR, color="k", lw=0.6, ls=":")
-        ax.legend(fontsize=7, loc="upper right")  # per panel: the policies differ by scenario
-    fig.tight_layout()
+    handles = {}
+    for ax in axes[0]:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    order = [n for n in names if n in handles]
+    fig.legend([handles[n] for n in order], order, loc="lower center", ncol=min(4, len(order)), fontsize=8, frameon=False)
+    rows = (len(order) + 3) // 4
+    fig.tight_layout(rect=(0, 0.06 * rows, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
 
@@ -367,7 +524,7 @@ def n_vehicles(scenario: str) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--scenarios", default=",".join(IDS))
+    p.add_argument("--scenarios", default="adaptive,hard", help="comma-separated, or `all` (paper, random, hard, adaptive)")
     p.add_argument("--seeds", type=int, default=50)
     p.add_argument("--seed-base", type=int, default=2_000_000)
     p.add_argument("--policies", default=DEFAULT_POLICIES)
@@ -376,6 +533,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--env-kwargs", default="{}", help="JSON of EnvConfig overrides for every scenario (e.g. a cheap grid)")
     p.add_argument("--oracle", action="append", default=[], metavar="SCENARIO=PATH",
                    help="add the truth-aware oracle row (a diagnostic) from a scenario_study JSON on the same seeds")  # fmt: skip
+    p.add_argument("--validation-seeds", type=int, default=50,
+                   help="episodes per agent row for the agent selection (seeds 1 500 000 + k; 0: no selection)")  # fmt: skip
+    p.add_argument("--summary", default="", help="also write the headline per scenario (strongest classical, selected agent) here")  # fmt: skip
+    p.add_argument("--reuse", default="", metavar="JSON",
+                   help="take the classical rows of an earlier benchmark JSON on the same seeds instead of flying them again")  # fmt: skip
     p.add_argument("--out", default="out/benchmark.json")
     p.add_argument("--replot", metavar="JSON", help="only draw the error-versus-time plot of a written benchmark JSON to --out (a .png)")  # fmt: skip
     p.add_argument("--rows", default="", help="with --replot: `scenario=policy,policy;scenario=...` (default every row)")  # fmt: skip
@@ -385,7 +547,7 @@ def main(argv: list[str] | None = None) -> int:
         keep = dict(item.split("=", 1) for item in args.rows.split(";") if item)
         scenarios = [k for k in keep] or [k for k in doc if k not in ("summary", "versus", "meta")]
         rows = {sc: {k: doc[sc][k] for k in (split_policies(keep[sc]) if sc in keep else doc[sc])} for sc in scenarios}
-        plot(rows, Path(args.out))
+        plot(rows, Path(args.out), select=not keep)
         return 0
     seeds = list(range(args.seed_base, args.seed_base + args.seeds))
     for item in args.oracle:
@@ -397,44 +559,60 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"--oracle {item}: the study has no oracle (run it with --oracle-seeds K > 0)")
         ORACLES[scenario] = study
     env_kwargs = json.loads(args.env_kwargs)
+    reuse: dict[str, Any] = json.loads(Path(args.reuse).read_text()) if args.reuse else {}
+    if reuse and reuse.get("meta", {}).get("env_kwargs", {}) != env_kwargs:
+        raise SystemExit(f"--reuse {args.reuse}: written with other --env-kwargs")
     results: dict[str, dict[str, Any]] = {}
     summaries: dict[str, Any] = {}
     comparisons: dict[str, Any] = {}
+    headline: dict[str, Any] = {}
     md = []
     started = time.perf_counter()
-    for scenario in args.scenarios.split(","):
+    scenario_list = list(IDS) if args.scenarios == "all" else args.scenarios.split(",")
+    for scenario in scenario_list:
         if scenario not in IDS:
             raise SystemExit(f"unknown scenario {scenario!r}: allowed {', '.join(IDS)}")
         specs = split_policies(args.policies) + agents(Path(args.models), scenario, args.agents_everywhere)
         if scenario in ORACLES:
             specs.append("oracle")
+        specs = [sp for sp in specs if sp.partition(":")[0] not in ("ce", "bayes") or table_for(sp, scenario)]
+        selection = select_agent(scenario, [sp for sp in specs if sp.startswith("agent")], args, env_kwargs)
         res = {}
-        for spec in specs:
+        bar = progress(specs, scenario)
+        for spec in bar:
             t0 = time.perf_counter()
-            kind, _, arg = spec.partition(":")
-            name = f"{kind}:{Path(arg).name}" if kind in ("agent", "agent_best") else spec
-            if spec == "fixed_best":
-                name = "fixed_best:{:g},{:g}".format(*BEST_FIXED[scenario])
-            if spec == "oracle":
-                name = f"oracle:{ORACLES[scenario]['oracle_seeds']} (diagnostic)"
-            res[name] = run_policy(scenario, spec, seeds, env_kwargs)
+            name = row_name(spec, scenario)
+            old = reuse.get(scenario, {}).get(name)
+            if old is not None and is_classical(name) and old.get("seeds") == seeds:
+                res[name] = old  # the same code flies the same episodes: reused (--reuse)
+            else:
+                res[name] = run_policy(scenario, spec, seeds, env_kwargs)
             if spec == "oracle":
                 # The same episodes as the Rust study's: its oracle errors (up to the order of
                 # the 8-term mean's sum).
                 gap = np.max(np.abs(np.array(res[name]["mean_error"]) - ORACLES[scenario]["oracle_mission_mean"]))
                 if gap > 1e-12:
                     raise SystemExit(f"[{scenario}] the oracle's errors differ from the study's by up to {gap:.3g}")
-            print(f"[{scenario}] {name}: mission-mean error {np.mean(res[name]['mean_error']):.4f} "
-                  f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)  # fmt: skip
+            line = f"[{scenario}] {name}: mission-mean error {np.mean(res[name]['mean_error']):.4f} ({time.perf_counter() - t0:.0f} s)"
+            if hasattr(bar, "write"):
+                bar.write(line, file=sys.stderr)
+            else:
+                print(line, file=sys.stderr, flush=True)
         results[scenario] = res
         summaries[scenario] = summarise(res)
-        comparisons[scenario] = versus(res)
+        comparisons[scenario] = versus(res, selection.get("selected") if selection else None)
+        headline[scenario] = headline_of(scenario, res, comparisons[scenario], selection)
         md.append((table(scenario, summaries[scenario], len(seeds)) + "\n\n" + versus_table(scenario, comparisons[scenario])).strip())
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    doc = {**results, "summary": summaries, "versus": comparisons,
-           "meta": {"seeds": seeds, "wall_s": time.perf_counter() - started, "command": " ".join(sys.argv)}}  # fmt: skip
+    meta = {"seeds": seeds, "validation_seeds": validation_seeds(args), "wall_s": time.perf_counter() - started,
+            "command": " ".join(sys.argv), "env_kwargs": env_kwargs}  # fmt: skip
+    doc = {**results, "summary": summaries, "versus": comparisons, "headline": headline, "meta": meta}
     out.write_text(json.dumps(doc))
+    if args.summary:
+        summary_path = Path(args.summary)
+        summary_path.parent.mkdir(parents=True, exist_ok=True)
+        summary_path.write_text(json.dumps({**headline, "meta": meta}, indent=1) + "\n")
     text = "\n\n".join(md)
     out.with_suffix(".md").write_text(text + "\n")
     plot(results, out.with_suffix(".png"))

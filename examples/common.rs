@@ -1,4 +1,5 @@
-//! What the examples share: writing their output file, seed ranges, bootstrap intervals.
+//! What the examples share: writing their output file, seed ranges, value grids, bootstrap
+//! intervals.
 //! Each example uses a part of it.
 #![allow(dead_code)]
 
@@ -46,4 +47,31 @@ pub fn interval(x: &[f64], seed: u64) -> (f64, f64) {
         (0..BOOTSTRAP).map(|_| (0..n).map(|_| x[rng.random_range(0..n)]).sum::<f64>() / n as f64).collect();
     means.sort_by(f64::total_cmp);
     (means[(0.025 * BOOTSTRAP as f64) as usize], means[(0.975 * BOOTSTRAP as f64) as usize - 1])
+}
+
+/// A grid of values, `a,b,c` or `lo:hi:step` (a newtype so clap takes it as one value).
+#[derive(Clone, Debug)]
+pub struct Grid(pub Vec<f64>);
+
+/// Parses `a,b,c` or `lo:hi:step` (`hi` included when on the step).
+pub fn parse_grid(text: &str) -> Result<Grid, String> {
+    let num = |s: &str| s.trim().parse::<f64>().map_err(|e| format!("{s}: {e}"));
+    let v: Vec<f64> = if text.contains(':') {
+        let p: Vec<&str> = text.split(':').collect();
+        if p.len() != 3 {
+            return Err("lo:hi:step".into());
+        }
+        let (lo, hi, step) = (num(p[0])?, num(p[1])?, num(p[2])?);
+        if !(step > 0.0 && hi >= lo) {
+            return Err("lo:hi:step with hi >= lo, step > 0".into());
+        }
+        let n = ((hi - lo) / step + 1e-9).floor() as usize;
+        (0..=n).map(|k| lo + step * k as f64).collect()
+    } else {
+        text.split(',').map(num).collect::<Result<_, _>>()?
+    };
+    if v.is_empty() {
+        return Err("at least one value".into());
+    }
+    Ok(Grid(v))
 }

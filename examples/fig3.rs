@@ -73,6 +73,8 @@ fn curve(eps: f64, centring: Centring) -> Result<serde_json::Value, String> {
     let input = AgentView {
         time: 0.0,
         t_opt: 2.0 * PI * RADIUS,
+        decision: 0,
+        episode_key: 0,
         states: &[],
         estimate: &OMEGA,
         filter: None,

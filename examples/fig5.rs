@@ -63,6 +63,8 @@ fn run(out: &str) -> Result<(), String> {
     let input = AgentView {
         time: 0.0,
         t_opt: 50.0,
+        decision: 0,
+        episode_key: 0,
         states: &[],
         estimate: &OMEGA,
         filter: None,

@@ -3,9 +3,10 @@
 Runs ``vortex_gym/VortexSamplingPaper-v0`` (truth Ω = (30, 0.5, 0.8), N = 5, 50³ grid,
 σ = 0.1) with :class:`vortex_gym.baselines.ObservabilityPlanner` deciding every 50 s, prints
 the plan, the estimate and the error at every decision and a final table, and writes the
-Fig. 8 picture to ``out/mission.png``; then flies the committed trained agent
-(``models/ppo_adaptive_0``) beside the planner on one episode of the scenario it was trained
-on (``adaptive``, where it beats every classical baseline on 50 held-out seeds).
+Fig. 8 picture to ``out/mission.png``; then, on one ``adaptive`` episode, flies the planner,
+the strongest classical policy and the selected trained agent of the benchmark side by side
+(both named in ``bench/benchmark_summary.json``, written by ``make study``, with their
+50-seed figures).
 
     python examples/mission.py [--seed S] [--out out/mission.png]      (or: make demo)
 """
@@ -20,14 +21,15 @@ import gymnasium as gym
 import numpy as np
 
 import vortex_gym  # noqa: F401  (registers the ids)
-from vortex_gym.baselines import ObservabilityPlanner
+from vortex_gym.baselines import BaselinePolicy, ObservabilityPlanner
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="out/mission.png")
-    parser.add_argument("--agent", default="models/ppo_adaptive_0", help="a trained agent to fly beside the planner")
+    parser.add_argument("--summary", default="bench/benchmark_summary.json", help="the benchmark's headline (make study)")
+    parser.add_argument("--scenario", default="adaptive", help="the benchmark scenario of the side-by-side episode")
     args = parser.parse_args()
 
     # xi_true (the gramian about the truth, shown in the table) is computed on request only.
@@ -73,8 +75,8 @@ def main() -> None:
     planner.predict(obs)  # the analysis at t = T_final, drawn in panel (c) as in Fig. 8
     Image.fromarray(env.render()).save(args.out)
     print(f"\nwrote {args.out}")
-    if args.agent and os.path.exists(os.path.join(args.agent, "run.json")):
-        compare_with_agent(args.agent, args.seed)
+    if os.path.exists(args.summary):
+        side_by_side(args.summary, args.scenario, args.seed)
 
 
 #: Registered id of each named scenario an agent may be trained on.
@@ -86,28 +88,49 @@ SCENARIO_IDS = {
 }
 
 
-def compare_with_agent(folder: str, seed: int) -> None:
-    """The agent's training scenario, one episode per policy from the same seed: the planner
-    beside a trained agent (``make study`` compares them on 50 seeds with intervals)."""
+def classical(name: str, env: gym.Env) -> BaselinePolicy:
+    """The classical policy of a benchmark row (``fixed_best:RHO,R`` is ``fixed:RHO,R``)."""
+    spec = name.replace("fixed_best:", "fixed:")
+    if spec == "planner_rho_R":
+        lo, hi = env.unwrapped.config["action"]["radius"]
+        return ObservabilityPlanner(env, radius=sorted({r for r in (lo, 5.0, 10.0, 20.0, 40.0, hi) if lo <= r <= hi}))
+    return BaselinePolicy(env, vortex_gym._core.Policy.parse(spec), spec)
+
+
+def side_by_side(path: str, scenario: str, seed: int) -> None:
+    """One episode of ``scenario`` from ``seed`` for the planner, the strongest classical
+    row and the selected agent of the benchmark summary (``make study`` compares them on 50
+    seeds with intervals)."""
     import json
 
     from vortex_gym.train import AgentPolicy
 
-    scenario = json.loads(open(os.path.join(folder, "run.json")).read())["settings"]["scenario"]
+    head = json.loads(open(path).read()).get(scenario)
+    if not head:
+        return
     env_id = SCENARIO_IDS[scenario]
-    print(f"\n{scenario} scenario ({env_id}), seed {seed}: the planner and the agent {folder}")
-    print(f"{'policy':>10}  " + "  ".join(f"{50 * (k + 1):>6}" for k in range(8)) + "   (error after each 50 s decision)")
-    agent = AgentPolicy.load(folder)
-    for name in ("planner", "agent"):
-        env = gym.make(env_id, **agent.env_kwargs) if name == "agent" else gym.make(env_id)
-        policy = ObservabilityPlanner(env) if name == "planner" else agent
+    best, agent_row = head["strongest_classical"], head.get("selected_agent")
+    rows = [("planner", None), (best["name"], best)] + ([(agent_row["name"], agent_row)] if agent_row else [])
+    print(f"\n{scenario} scenario ({env_id}), seed {seed}: the planner, the strongest classical policy and the selected agent")
+    print(f"{'policy':>22}  " + "  ".join(f"{50 * (k + 1):>6}" for k in range(8)) + "   (error after each 50 s decision; benchmark: 50 held-out seeds)")
+    for name, row in rows:
+        kwargs: dict = {}
+        if name.startswith("agent"):
+            kind, _, run = name.partition(":")
+            policy: object = AgentPolicy.load(os.path.join("models", run), best=kind == "agent_best")
+            kwargs = policy.env_kwargs  # type: ignore[attr-defined]
+        env = gym.make(env_id, **kwargs)
+        if not name.startswith("agent"):
+            policy = ObservabilityPlanner(env) if name == "planner" else classical(name, env)
         obs, _ = env.reset(seed=seed)
         errors, terminated = [], False
         while not terminated:
-            action, _ = policy.predict(obs, deterministic=True)
+            action, _ = policy.predict(obs, deterministic=True)  # type: ignore[attr-defined]
             obs, _, terminated, _, info = env.step(action)
             errors.append(info["estimate_error"])
-        print(f"{name:>10}  " + "  ".join(f"{e:6.3f}" for e in errors) + f"   mission-mean {np.mean(errors):.3f}")
+        bench = f", benchmark {row['mission_mean']:.4f} [{row['ci'][0]:.4f}, {row['ci'][1]:.4f}]" if row else ""
+        print(f"{name:>22}  " + "  ".join(f"{e:6.3f}" for e in errors) + f"   mission-mean {np.mean(errors):.3f}{bench}")
+        env.close()
 
 
 if __name__ == "__main__":

@@ -38,7 +38,7 @@
 //! ```
 
 mod common;
-use common::{Seeds, interval, mean, parse_seeds};
+use common::{Grid, Seeds, interval, mean, parse_grid, parse_seeds};
 mod progress;
 
 use baselines::{Policy, parse_policy};
@@ -81,31 +81,6 @@ struct Args {
     /// Output JSON file; the markdown goes next to it (`.md`).
     #[arg(long, default_value = "out/scenario_study.json")]
     out: String,
-}
-
-#[derive(Clone, Debug)]
-struct Grid(Vec<f64>);
-
-fn parse_grid(text: &str) -> Result<Grid, String> {
-    let num = |s: &str| s.trim().parse::<f64>().map_err(|e| format!("{s}: {e}"));
-    let v: Vec<f64> = if text.contains(':') {
-        let p: Vec<&str> = text.split(':').collect();
-        if p.len() != 3 {
-            return Err("lo:hi:step".into());
-        }
-        let (lo, hi, step) = (num(p[0])?, num(p[1])?, num(p[2])?);
-        if !(step > 0.0 && hi >= lo) {
-            return Err("lo:hi:step with hi >= lo, step > 0".into());
-        }
-        let n = ((hi - lo) / step + 1e-9).floor() as usize;
-        (0..=n).map(|k| lo + step * k as f64).collect()
-    } else {
-        text.split(',').map(num).collect::<Result<_, _>>()?
-    };
-    if v.is_empty() {
-        return Err("at least one value".into());
-    }
-    Ok(Grid(v))
 }
 
 /// One episode's errors after each decision, and its truth.

@@ -1,8 +1,8 @@
 //! # baselines
 //!
 //! Policies for the vortex-gym environment ([`env_core::env::Env`]): the paper's
-//! observability planner (DeVries, Majumdar, Paley, ICUAS 2012, Table 1) and two simple
-//! references.
+//! observability planner (DeVries, Majumdar, Paley, ICUAS 2012, Table 1), the policies an
+//! active-sensing engineer writes first (they read the posterior), and simple references.
 //!
 //! | type | what it does |
 //! |---|---|
@@ -10,6 +10,10 @@
 //! | [`FixedPolicy`] | always the same formation `(ρ, R)` |
 //! | [`HysteresisPlanner`] | the planner, leaving the held formation only for an optimum at least `margin` decades of `ξ` better, so the formation can settle |
 //! | [`RandomPolicy`] | a formation drawn uniformly from the action box at every decision (seeded) |
+//! | [`CertaintyEquivalentPolicy`] | the best fixed formation of the [`FormationTable`] cell holding the MAP |
+//! | [`BayesTablePolicy`] | the formation of least posterior-expected table error (QMDP-style) |
+//! | [`InformationGainPolicy`] | the largest expected entropy drop over the next segment, simulated with the env's filter under posterior draws |
+//! | [`AveragedPlanner`] | the planner's `log ξ` averaged over posterior draws instead of taken at the MAP |
 //!
 //! Every policy implements [`Policy`]: the observation and the environment's
 //! [`AgentView`] in, an [`Action`] in `[−1, 1]^d` out (`d = 2`, `(ρ, R)`; `d = 3` with
@@ -37,14 +41,23 @@
 //! assert!((env.info().rho - plan.rho()).abs() < 5e-6); // actions are f32 values
 //! ```
 
+pub mod averaged;
+pub mod info_gain;
 pub mod planner;
 pub mod policy;
+pub mod posterior;
+pub mod table;
+pub mod table_policy;
 
+pub use averaged::AveragedPlanner;
 pub use env_core::{Error, Result};
+pub use info_gain::{InfoGainConfig, InformationGainPolicy};
 pub use planner::{
     CandidateResult, Horizon, Metric, ObservabilityPlanner, Plan, PlannerConfig, PlannerStart,
 };
 pub use policy::{FixedPolicy, HysteresisPlanner, RandomPolicy, parse_policy};
+pub use table::FormationTable;
+pub use table_policy::{BayesTablePolicy, CertaintyEquivalentPolicy};
 
 pub use env_core::env::Action;
 use env_core::env::AgentView;

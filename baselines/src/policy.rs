@@ -113,13 +113,6 @@ impl Policy for RandomPolicy {
     }
 }
 
-/// The policy named by `spec`:
-///
-/// | spec | policy |
-/// |---|---|
-/// | `planner` | [`ObservabilityPlanner::paper`] |
-/// | `planner:METRIC` | the same with another [`crate::Metric`] (`xi`, `condition`, `trace`, `det`, `sigma_max`) |
-/// | `fixed:RHO,R` | [`FixedPolicy`] |
 /// The observability planner with hysteresis: it plans every decision (Table 1) but leaves
 /// the formation it holds only when the new optimum's unobservability index beats the held
 /// formation's, evaluated in the same sweep from the same states, by at least `margin`
@@ -189,10 +182,25 @@ impl Policy for HysteresisPlanner {
     }
 }
 
+/// Posterior draws of `planner_avg` without `:K`.
+pub const AVERAGED_DRAWS: usize = 8;
+
+/// The policy named by `spec`:
+///
+/// | spec | policy |
+/// |---|---|
+/// | `planner` | [`ObservabilityPlanner::paper`] |
+/// | `planner:METRIC` | the same with another [`crate::Metric`] (`xi`, `condition`, `trace`, `det`, `sigma_max`) |
+/// | `fixed:RHO,R` | [`FixedPolicy`] |
+/// | `hysteresis:MARGIN` | [`HysteresisPlanner`] on the paper's planner |
 /// | `random` or `random:SEED` | [`RandomPolicy`] (seed 0 by default) |
+/// | `ce:SCENARIO` | [`crate::CertaintyEquivalentPolicy`] on the shipped table of `SCENARIO` |
+/// | `bayes:SCENARIO` | [`crate::BayesTablePolicy`] on the shipped table of `SCENARIO` |
+/// | `eig` or `eig:K` | [`crate::InformationGainPolicy`] with `K` posterior draws (default [`crate::InfoGainConfig::default`]'s) |
+/// | `planner_avg` or `planner_avg:K` | [`crate::AveragedPlanner`] with `K` posterior draws (default 8) |
 pub fn parse_policy(spec: &str) -> Result<Box<dyn Policy>> {
-    let allowed =
-        "`planner`, `planner:METRIC`, `hysteresis:MARGIN`, `fixed:RHO,R`, `random` or `random:SEED`";
+    let allowed = "`planner`, `planner:METRIC`, `hysteresis:MARGIN`, `fixed:RHO,R`, `random[:SEED]`, `ce:SCENARIO`, \
+         `bayes:SCENARIO`, `eig[:K]` or `planner_avg[:K]`";
     let bad = || Error::config("policy", spec, allowed);
     let (kind, arg) = match spec.split_once(':') {
         Some((k, a)) => (k, Some(a)),
@@ -217,6 +225,22 @@ pub fn parse_policy(spec: &str) -> Result<Box<dyn Policy>> {
         }
         ("random", None) => Ok(Box::new(RandomPolicy::new(0))),
         ("random", Some(s)) => Ok(Box::new(RandomPolicy::new(s.trim().parse().map_err(|_| bad())?))),
+        ("ce", Some(name)) => Ok(Box::new(crate::CertaintyEquivalentPolicy::named(name.trim())?)),
+        ("bayes", Some(name)) => Ok(Box::new(crate::BayesTablePolicy::named(name.trim())?)),
+        ("eig", k) => {
+            let mut config = crate::InfoGainConfig::default();
+            if let Some(k) = k {
+                config.draws = k.trim().parse().map_err(|_| bad())?;
+            }
+            Ok(Box::new(crate::InformationGainPolicy::new(config)?))
+        }
+        ("planner_avg", k) => {
+            let draws = match k {
+                Some(k) => k.trim().parse().map_err(|_| bad())?,
+                None => AVERAGED_DRAWS,
+            };
+            Ok(Box::new(crate::AveragedPlanner::new(crate::PlannerConfig::paper(), draws)?))
+        }
         _ => Err(bad()),
     }
 }

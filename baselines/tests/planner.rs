@@ -28,6 +28,8 @@ fn fig3_input(control: &ControlConfig) -> AgentView<'_> {
     AgentView {
         time: 0.0,
         t_opt: 50.0,
+        decision: 0,
+        episode_key: 0,
         states: &[],
         estimate: &FIG3_OMEGA,
         filter: None,

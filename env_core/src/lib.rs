@@ -47,3 +47,12 @@ pub use error::{Error, Result};
 /// The RNG of every random draw in the crate: ChaCha8, seeded from a `u64`, so streams are
 /// reproducible across platforms and crate versions.
 pub type Rng = rand_chacha::ChaCha8Rng;
+
+/// SplitMix64's finaliser (Steele, Lea, Flood 2014): a bijective mix of 64 bits, for
+/// deriving independent seeds from keys ([`env::Env::episode_key`]).
+pub fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}

@@ -131,3 +131,14 @@ fn planner_via_plan_is_bit_identical() {
 fn hysteresis_planner_via_plan_same_step() {
     compare(AutoReset::SameStep, Some("hysteresis:1"), 2, 4, 5);
 }
+
+/// The policies that read the posterior draw from the episode's key and the decision: the
+/// same actions through `plan` as in-process, across an autoreset (the key of the new
+/// episode comes from the continued stream).
+#[test]
+fn posterior_policies_via_plan_are_bit_identical_across_autoresets() {
+    compare(AutoReset::NextStep, Some("ce:adaptive"), 2, 5, 13);
+    compare(AutoReset::SameStep, Some("bayes:adaptive"), 2, 5, 17);
+    compare(AutoReset::NextStep, Some("eig:3"), 2, 5, 19);
+    compare(AutoReset::SameStep, Some("planner_avg:2"), 2, 4, 23);
+}

@@ -12,11 +12,18 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::Mutex;
 
+/// The scenarios with a shipped formation table (`ce:` / `bayes:` specs).
+#[pyfunction]
+pub fn formation_tables() -> Vec<&'static str> {
+    baselines::FormationTable::shipped()
+}
+
 /// A baseline policy (the Rust core of `vortex_gym.baselines`).
 ///
 /// Built with `Policy.planner(config_json=None)`, `Policy.fixed(rho, radius)`,
 /// `Policy.random(seed)` or `Policy.parse(spec)` (`"planner"`, `"planner:METRIC"`,
-/// `"fixed:RHO,R"`, `"random[:SEED]"`).
+/// `"fixed:RHO,R"`, `"random[:SEED]"`, `"ce:TABLE"`, `"bayes:TABLE"`, `"eig[:K]"`,
+/// `"planner_avg[:K]"`: `baselines::parse_policy`).
 #[pyclass(name = "Policy", module = "vortex_gym._core")]
 pub struct PyPolicy {
     /// `dyn Policy` is `Send`, not `Sync`: the mutex makes the Python object shareable (the

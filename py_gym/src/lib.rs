@@ -21,6 +21,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<env::PyEnv>()?;
     m.add_class::<batch::PyBatch>()?;
     m.add_class::<baselines::PyPolicy>()?;
+    m.add_function(wrap_pyfunction!(baselines::formation_tables, m)?)?;
     m.add_function(wrap_pyfunction!(serve::serve, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

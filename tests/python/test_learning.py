@@ -87,3 +87,31 @@ def test_benchmark_oracle_row_replays_the_scenario_studys_oracle(tmp_path):
     bad = subprocess.run(cmd[:-4] + ["--seeds", "2", "--oracle", f"adaptive={study}", "--out", str(out)],
                          capture_output=True, text=True, timeout=300)  # fmt: skip
     assert bad.returncode != 0 and "must be of scenario 'adaptive' on seeds" in bad.stderr
+
+
+def test_benchmark_flies_the_posterior_policies_selects_an_agent_and_writes_the_summary(tmp_path):
+    """The classical rows that read the posterior (``ce``, ``bayes``, ``eig``,
+    ``planner_avg``) fly in the benchmark; the agent is selected on the validation seeds
+    before the benchmark's; the summary names the strongest classical row and the selected
+    agent."""
+    import shutil
+
+    models = tmp_path / "models"
+    shutil.copytree(ROOT / "models" / "ppo_adaptive_0", models / "ppo_adaptive_0")
+    out, summary = tmp_path / "bench.json", tmp_path / "summary.json"
+    cmd = [sys.executable, str(ROOT / "examples" / "benchmark_policies.py"), "--scenarios", "adaptive", "--seeds", "3",
+           "--policies", "planner,ce,bayes,eig:2,planner_avg:1,fixed:80,10", "--models", str(models),
+           "--validation-seeds", "2", "--summary", str(summary),
+           "--env-kwargs", json.dumps(cheap(10.0, 30.0, n=10)), "--out", str(out)]  # fmt: skip
+    run = subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=600)
+    doc = json.loads(out.read_text())
+    rows = doc["adaptive"]
+    for name in ("ce:adaptive", "bayes:adaptive", "eig:2", "planner_avg:1", "agent:ppo_adaptive_0"):
+        assert np.all(np.isfinite(rows[name]["mean_error"])) and len(rows[name]["mean_error"]) == 3, name
+    head = json.loads(summary.read_text())["adaptive"]
+    classical = {k: np.mean(r["mean_error"]) for k, r in rows.items() if not k.startswith(("agent", "oracle"))}
+    assert head["strongest_classical"]["name"] == min(classical, key=classical.get)
+    assert head["selected_agent"]["name"] in ("agent:ppo_adaptive_0", "agent_best:ppo_adaptive_0")
+    assert head["selected_agent"]["validation"]["seeds"] == "1500000..1500002"
+    assert "selected agent (validation seeds 1500000..1500002)" in run.stderr
+    assert "(selected)" in out.with_suffix(".md").read_text()

@@ -17,6 +17,7 @@ from gymnasium.vector import AutoresetMode
 from server_util import CHEAP, Server, free_port
 
 import vortex_gym
+from vortex_gym.baselines import AveragedPlanner, BayesTablePolicy, CertaintyEquivalentPolicy, InformationGainPolicy
 from vortex_gym.remote import RemoteVectorEnv
 
 
@@ -94,6 +95,44 @@ def test_plan_and_errors(server):
         RemoteVectorEnv(1, connect=server.endpoint, namespace=server.namespace, t_final=-1.0)
     with pytest.raises(vortex_gym.ServerError):
         env.step([[0.0, 0.0]] * 2)  # closed
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda env: CertaintyEquivalentPolicy(env, "adaptive"),
+        lambda env: BayesTablePolicy(env, "adaptive"),
+        lambda env: InformationGainPolicy(env, draws=3),
+        lambda env: AveragedPlanner(env, draws=2),
+    ],
+    ids=["ce", "bayes", "eig", "planner_avg"],
+)
+def test_posterior_policies_act_on_the_server_as_in_process(server, make):
+    """The policies that read the posterior run next to the remote envs (``plan``) and give
+    the in-process actions bit for bit over an episode end and its autoreset (their draws
+    come from the episode's key, not from state of their own)."""
+    n = 2
+    env = remote(server, n)
+    local = vortex_gym.VortexVectorEnv(n, **CHEAP)
+    try:
+        (o1, _), (o2, _) = env.reset(seed=21), local.reset(seed=21)
+        on_server, here = make(env), make(local)
+        assert on_server.name == here.name
+        ends, live = 0, np.ones(n, dtype=bool)
+        for _ in range(5):
+            a1, a2 = on_server.predict(o1)[0], here.predict(o2)[0]
+            # An env that ended is reset by this step (NEXT_STEP): its action is ignored and
+            # the server does not plan for it.
+            np.testing.assert_array_equal(a1[live], a2[live])
+            r1, r2 = env.step(a2), local.step(a2)
+            o1, o2 = r1[0], r2[0]
+            np.testing.assert_array_equal(o1, o2)
+            live = ~(r1[2] | r1[3])
+            ends += int(r1[2].sum())
+        assert ends > 0
+    finally:
+        env.close()
+        local.close()
 
 
 def test_a_killed_server_raises_server_error_within_the_timeout():

@@ -88,3 +88,47 @@ def test_planner_settings_are_validated():
         ObservabilityPlanner(venv, rhos=[1.0])
     with pytest.raises(vortex_gym.UnknownArgumentError, match=r"^VortexVecEnv\.__init__\(\) got an unexpected keyword argument 'frameskip'$"):
         VortexVecEnv(num_envs=1, frameskip=4)
+
+
+def test_posterior_policies_run_through_evaluate_policy_and_validate_their_settings():
+    """The classical policies that read the posterior have SB3's predict signature (one
+    episode per env through evaluate_policy, a single env too), act inside the action space,
+    and refuse bad settings with errors that name the field."""
+    import gymnasium as gym
+
+    import vortex_gym
+    from conftest import cheap
+    from vortex_gym.baselines import (
+        AveragedPlanner,
+        BayesTablePolicy,
+        CertaintyEquivalentPolicy,
+        InformationGainPolicy,
+        formation_tables,
+    )
+
+    assert {"adaptive", "hard"} <= set(formation_tables())
+    kw = cheap(10.0, 20.0, n=8)
+    venv = VecMonitor(VortexVecEnv(num_envs=2, scenario="adaptive", **kw))
+    makers = {
+        "ce:adaptive": lambda: CertaintyEquivalentPolicy(venv, "adaptive"),
+        "bayes:hard": lambda: BayesTablePolicy(venv, "hard"),
+        "eig:2": lambda: InformationGainPolicy(venv, draws=2),
+        "planner_avg:1": lambda: AveragedPlanner(venv, draws=1),
+    }
+    for name, make in makers.items():
+        policy = make()
+        assert policy.name == name
+        venv.seed(0)
+        returns, lengths = evaluate_policy(policy, venv, n_eval_episodes=2, return_episode_rewards=True)
+        assert lengths == [2, 2] and np.all(np.isfinite(returns)), name
+    env = gym.make("vortex_gym/VortexSamplingAdaptive-v0", **kw)
+    obs, _ = env.reset(seed=1)
+    action, _ = CertaintyEquivalentPolicy(env, "adaptive").predict(obs)
+    assert env.action_space.contains(action)
+    with pytest.raises(vortex_gym.ConfigError, match="`table` = 'paper'.*adaptive"):
+        CertaintyEquivalentPolicy(env, "paper")
+    with pytest.raises(vortex_gym.ConfigError, match="`draws` = 0"):
+        InformationGainPolicy(env, draws=0)
+    with pytest.raises(vortex_gym.ConfigError, match="`draws`"):
+        AveragedPlanner(env, draws=1.5)
+    env.close()

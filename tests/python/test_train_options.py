@@ -99,3 +99,39 @@ def test_wall_cap_stops_training_and_is_recorded(tmp_path):
     b = record["budget"]
     assert b["stopped_by_wall_cap"] and 0 < b["trained_timesteps"] < 100_000 and b["max_wall_s"] == 0.5
     assert (tmp_path / "capped" / "model.zip").exists()
+
+
+def test_warm_start_clones_the_classical_policy_before_rl(tmp_path):
+    """``--warm-start SPEC``: the policy net is fitted to the classical policy's actions
+    before PPO; after it (and a single PPO update) the agent flies nearly the teacher's
+    actions on held-out states, an untrained net does not, and run.json records the
+    cloning."""
+    from stable_baselines3 import PPO
+    from vortex_gym.baselines import CertaintyEquivalentPolicy
+
+    kw = cheap(25.0, 100.0, n=8)
+    out = tmp_path / "bc"
+    argv = ["--algo", "ppo", "--scenario", "adaptive", "--total-timesteps", "1", "--num-envs", "4", "--n-steps", "8",
+            "--batch-size", "32", "--eval-freq", "0", "--checkpoint-freq", "0", "--seed", "0", "--out", str(out),
+            "--env-kwargs", json.dumps(kw), "--warm-start", "ce:adaptive", "--warm-start-episodes", "200",
+            "--warm-start-epochs", "200", "--no-progress"]  # fmt: skip
+    args = parse_args(argv)
+    # RL barely runs: one rollout of 4 × 8 decisions and one PPO update, then learn() stops.
+    record = train(args, argv)
+    ws = record["warm_start"]
+    assert ws["policy"] == "ce:adaptive" and ws["episodes"] >= 200 and ws["final_nll"] < ws["first_nll"]
+    ev = make_env("adaptive", 8, "estimate_error", **kw)
+    teacher = CertaintyEquivalentPolicy(ev, "adaptive")
+    agent = AgentPolicy.load(out)
+    ev.seed(9000)
+    obs = ev.reset()
+    untrained = AgentPolicy(PPO("MlpPolicy", ev, seed=0, device="cpu", policy_kwargs={"net_arch": [64, 64]}))
+    gaps, untrained_gaps = [], []
+    for _ in range(4):
+        a, _ = teacher.predict(obs)
+        gaps.append(np.abs(a - agent.predict(obs)[0]).mean())
+        untrained_gaps.append(np.abs(a - untrained.predict(obs)[0]).mean())
+        obs, *_ = ev.step(a)
+    assert np.mean(gaps) < 0.25 < np.mean(untrained_gaps), (gaps, untrained_gaps)
+    with pytest.raises(SystemExit):
+        parse_args(argv + ["--algo", "sac"])

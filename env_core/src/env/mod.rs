@@ -259,6 +259,8 @@ impl Env {
         AgentView {
             time: self.sim.time(),
             t_opt: self.config.t_opt,
+            decision: self.decision,
+            episode_key: self.episode_key(),
             states: self.sim.states(),
             estimate: &self.buf.map,
             filter: Some(&self.filter),
@@ -268,6 +270,22 @@ impl Env {
             action: self.config.action,
             gramian: self.config.gramian,
         }
+    }
+
+    /// The key of the current episode ([`AgentView::episode_key`]): SplitMix64 folded over
+    /// the seed, stream and word position of the stream as it was when the episode's draws
+    /// began. A pure function of the env's state, so a replayed, batched or served episode
+    /// has the same key.
+    pub fn episode_key(&self) -> u64 {
+        let r = &self.episode_rng;
+        let mut words: Vec<u64> = r
+            .get_seed()
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
+            .collect();
+        let pos = r.get_word_pos();
+        words.extend([r.get_stream(), pos as u64, (pos >> 64) as u64]);
+        words.iter().fold(0x9E37_79B9_7F4A_7C15, |h, &w| crate::splitmix64(h ^ w))
     }
 
     /// Whether the episode has ended (a step now is an error until [`Env::reset`]).

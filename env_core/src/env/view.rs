@@ -21,6 +21,15 @@ pub struct AgentView<'a> {
     pub time: f64,
     /// Decision interval `T_opt` (time).
     pub t_opt: f64,
+    /// Index of this decision in the episode (0 at the first decision after a reset).
+    pub decision: usize,
+    /// A key of the episode: a hash of the env's random stream as it was when the episode's
+    /// draws began ([`Env::episode_key`](super::Env::episode_key)). It is the same for the
+    /// same episode in-process, in a batch and through the server (autoresets included, as
+    /// they continue each env's stream), and differs between episodes; stochastic policies
+    /// derive their draws from it and [`AgentView::decision`], so they need no state of
+    /// their own to reproduce. 0 for a view written by hand.
+    pub episode_key: u64,
     /// Vehicle states.
     pub states: &'a [VehicleState],
     /// The estimate `Ω̂` the controller flies on (the MAP; the random initial draw before

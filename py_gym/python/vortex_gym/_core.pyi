@@ -29,6 +29,7 @@ __all__ = [
     "Env",
     "Batch",
     "Policy",
+    "formation_tables",
     "serve",
     "__version__",
 ]
@@ -129,4 +130,5 @@ class Policy:
     def act_batch(self, batch: Batch, i: int, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float64]: ...
     def last_plan(self) -> dict[str, Any] | None: ...
 
+def formation_tables() -> list[str]: ...
 def serve(argv: list[str], stop_after: float | None = None) -> None: ...

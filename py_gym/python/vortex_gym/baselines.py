@@ -8,7 +8,22 @@ only the agent-side view of the env it is given (vehicle states, estimate, poste
 never the truth. :class:`FixedPolicy` flies one formation; :class:`RandomPolicy` draws
 uniform actions.
 
-All three take the env they act in — a :class:`~vortex_gym.VortexSamplingEnv` (wrapped or
+The policies that read the posterior (Rust ``baselines``; formulas and costs in their doc
+comments):
+
+- :class:`CertaintyEquivalentPolicy`: the best fixed formation of the formation-table cell
+  holding the MAP (tables built offline per scenario, shipped in the package);
+- :class:`BayesTablePolicy`: the formation of least posterior-expected table error
+  (QMDP-style);
+- :class:`InformationGainPolicy`: the largest expected entropy drop over the next segment,
+  simulated with the env's own filter under posterior draws;
+- :class:`AveragedPlanner`: the planner's ``log10 ξ`` averaged over posterior draws instead
+  of taken at the MAP.
+
+Their draws come from a stream derived from the episode and the decision, so they are
+bit-identical in-process, in a vector env and on a server (``plan``), autoresets included.
+
+All of them take the env they act in — a :class:`~vortex_gym.VortexSamplingEnv` (wrapped or
 not), a :class:`~vortex_gym.VortexVectorEnv` or a :class:`~vortex_gym.sb3.VortexVecEnv`
 (possibly inside ``VecMonitor`` and similar) — so that ``evaluate_policy(policy, env)`` runs
 them like trained agents::
@@ -28,7 +43,18 @@ import numpy as np
 from . import _core
 from .envs import check_seed, config_overrides
 
-__all__ = ["ObservabilityPlanner", "HysteresisPlanner", "FixedPolicy", "RandomPolicy", "BaselinePolicy"]
+__all__ = [
+    "ObservabilityPlanner",
+    "HysteresisPlanner",
+    "FixedPolicy",
+    "RandomPolicy",
+    "CertaintyEquivalentPolicy",
+    "BayesTablePolicy",
+    "InformationGainPolicy",
+    "AveragedPlanner",
+    "BaselinePolicy",
+    "formation_tables",
+]
 
 
 def _find_core(env: Any) -> tuple[Any, Any]:
@@ -77,7 +103,8 @@ class BaselinePolicy:
             if spec is None:
                 raise _core.ConfigError(
                     f"invalid `env`: {type(self).__name__} with these settings has no policy spec a server can run "
-                    "(protocol v1 `plan` takes `planner`, `planner:METRIC`, `hysteresis:M`, `fixed:RHO,R`, `random:SEED`)"
+                    "(protocol v1 `plan` takes a spec of `baselines::parse_policy`: `planner`, `planner:METRIC`, `hysteresis:M`, "
+                    "`fixed:RHO,R`, `random:SEED`, `ce:TABLE`, `bayes:TABLE`, `eig:K`, `planner_avg:K`)"
                 )
             self._core, self._owner = None, self._remote
             return
@@ -198,3 +225,68 @@ class RandomPolicy(BaselinePolicy):
     def __init__(self, env: Any, seed: int = 0) -> None:
         seed = check_seed(seed) or 0
         super().__init__(env, _core.Policy.random(seed), f"random:{seed}")
+
+
+def formation_tables() -> list[str]:
+    """The scenarios with a shipped formation table (``ce:`` / ``bayes:`` policies)."""
+    return list(_core.formation_tables())
+
+
+def _positive_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise _core.ConfigError(f"invalid `{name}` = {value!r}: allowed an integer >= 1")
+    return int(value)
+
+
+def _table_name(table: Any) -> str:
+    if not isinstance(table, str) or table not in formation_tables():
+        raise _core.ConfigError(f"invalid `table` = {table!r}: allowed a shipped table: {', '.join(formation_tables())}")
+    return table
+
+
+class CertaintyEquivalentPolicy(BaselinePolicy):
+    """Certainty equivalence on a formation table: at every decision, the best fixed
+    formation of the table cell that holds the current MAP.
+
+    ``table`` names a shipped table (:func:`formation_tables`: ``"adaptive"``, ``"hard"``),
+    built offline by ``examples/formation_table.rs`` on seeds disjoint from the benchmark's:
+    per cell of the scenario's truth box, the mission-mean error of every candidate formation
+    flown for a whole mission. Reading those whole-mission optima mid-mission is the
+    certainty-equivalence assumption. (Rust: ``baselines::CertaintyEquivalentPolicy``.)
+    """
+
+    def __init__(self, env: Any, table: str) -> None:
+        spec = f"ce:{_table_name(table)}"
+        super().__init__(env, _core.Policy.parse(spec), spec)
+
+
+class BayesTablePolicy(BaselinePolicy):
+    """The formation table read under the whole posterior (QMDP-style): the candidate of
+    least ``Σ_cell P(Ω ∈ cell | data) · error[cell, candidate]``, instead of trusting the
+    MAP's cell. (Rust: ``baselines::BayesTablePolicy``.)"""
+
+    def __init__(self, env: Any, table: str) -> None:
+        spec = f"bayes:{_table_name(table)}"
+        super().__init__(env, _core.Policy.parse(spec), spec)
+
+
+class InformationGainPolicy(BaselinePolicy):
+    """Greedy expected information gain: for each candidate ``(ρ, R)`` of ``ρ ∈ {0, 10, …,
+    80}``, ``R ∈ {5, 10}``, the expected drop of the posterior entropy over the next segment,
+    estimated by flying the segment with the env's own filter under ``draws`` truths drawn
+    from the posterior (the same draws and noise for every candidate); the maximiser is
+    flown. (Rust: ``baselines::InformationGainPolicy``.)"""
+
+    def __init__(self, env: Any, draws: int = 32) -> None:
+        spec = f"eig:{_positive_int('draws', draws)}"
+        super().__init__(env, _core.Policy.parse(spec), spec)
+
+
+class AveragedPlanner(BaselinePolicy):
+    """The paper's planner with ``log10 ξ`` averaged over ``draws`` posterior draws instead
+    of evaluated at the MAP; candidates with fewer singular draws first. (Rust:
+    ``baselines::AveragedPlanner``.)"""
+
+    def __init__(self, env: Any, draws: int = 8) -> None:
+        spec = f"planner_avg:{_positive_int('draws', draws)}"
+        super().__init__(env, _core.Policy.parse(spec), spec)

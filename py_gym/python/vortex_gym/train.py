@@ -31,6 +31,11 @@ through every evaluation (``AgentPolicy.predict`` passes ``state`` and ``episode
 Both options are saved in ``run.json`` and :meth:`AgentPolicy.load` rebuilds matching envs
 (:attr:`AgentPolicy.env_kwargs`).
 
+Warm start: ``--warm-start SPEC`` clones a classical policy (e.g. ``bayes:adaptive``) into
+the policy network before RL (:func:`warm_start`: maximum likelihood on its actions over
+``--warm-start-episodes`` episodes), so PPO starts from the classical policy's behaviour
+instead of from random actions; its wall time is counted in the run's ``wall_s``.
+
 Held-out evaluation: every ``--eval-freq`` decisions the current policy flies
 ``--eval-episodes`` episodes seeded ``EVAL_SEED_BASE + k`` (disjoint from training seeds,
 which start at ``--seed``; each env of the training batch continues its own stream), and the
@@ -52,7 +57,19 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ALGOS", "EVAL_SEED_BASE", "AgentPolicy", "env_options", "main", "make_env", "parse_args", "policy_name", "train"]
+__all__ = [
+    "ALGOS",
+    "EVAL_SEED_BASE",
+    "WARM_START_SEED_BASE",
+    "AgentPolicy",
+    "env_options",
+    "main",
+    "make_env",
+    "parse_args",
+    "policy_name",
+    "train",
+    "warm_start",
+]
 
 #: The algorithms offered: name → (module, class).
 ALGOS = {
@@ -125,6 +142,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--eval-freq", type=int, default=5_000, help="decisions between held-out evaluations (0: none)")
     p.add_argument("--eval-episodes", type=int, default=16)
     p.add_argument("--checkpoint-freq", type=int, default=20_000, help="decisions between checkpoints (0: none)")
+    p.add_argument("--warm-start", default=None, metavar="SPEC",
+                   help="before RL, clone this classical policy (a baselines spec, e.g. bayes:adaptive) into the policy "
+                        "net by maximum likelihood on its actions (ppo/a2c, vector observation; see warm_start)")  # fmt: skip
+    p.add_argument("--warm-start-episodes", type=int, default=64, help="episodes of the cloned policy (default 64)")
+    p.add_argument("--warm-start-epochs", type=int, default=40, help="passes over the cloned data (default 40)")
     p.add_argument("--max-wall-s", type=float, default=None,
                    help="stop training after this many seconds (the decisions trained are in run.json's budget)")  # fmt: skip
     p.add_argument("--out", default=None, help="output folder (default models/<algo>_<scenario>_<seed>)")
@@ -136,7 +158,63 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--total-timesteps and --num-envs must be positive")
     if args.out is None:
         args.out = f"models/{args.algo}_{args.scenario}_{args.seed}"
+    if args.warm_start and (args.algo not in ("ppo", "a2c") or args.observation != "vector" or args.vecnormalize != "none"):
+        p.error("--warm-start needs --algo ppo or a2c, the vector observation and no --vecnormalize")
     return args
+
+
+#: First seed of the warm start's episodes (disjoint from training, evaluation and the benchmark).
+WARM_START_SEED_BASE = 500_000
+
+
+def warm_start(model: Any, venv: Any, spec: str, episodes: int, epochs: int, batch_size: int = 64) -> dict[str, Any]:
+    """Behaviour cloning of the classical policy ``spec`` (``vortex_gym.baselines``' Rust
+    policies, e.g. ``bayes:adaptive``) into ``model``'s policy network before RL: the policy
+    flies ``episodes`` episodes in ``venv`` (seeds ``WARM_START_SEED_BASE + k``), and the
+    Gaussian policy's mean and log standard deviation are fitted by maximum likelihood on its
+    (observation, action) pairs (Adam, lr 1e-3, ``epochs`` passes). The log standard deviation
+    is then floored at ln 0.2, so the RL phase still explores around the cloned actions.
+    Returns what was done (for ``run.json``)."""
+    import torch
+
+    from . import _core
+    from .baselines import BaselinePolicy
+
+    t0 = time.perf_counter()
+    teacher = BaselinePolicy(venv, _core.Policy.parse(spec), spec)
+    n = venv.num_envs
+    xs, ys = [], []
+    finished = 0
+    venv.seed(WARM_START_SEED_BASE)
+    obs = venv.reset()
+    while finished < episodes:
+        actions, _ = teacher.predict(obs)
+        xs.append(np.array(obs, dtype=np.float32))
+        ys.append(np.array(actions, dtype=np.float32))
+        obs, _, dones, _ = venv.step(actions)
+        finished += int(np.sum(dones))
+    x = torch.as_tensor(np.concatenate(xs))
+    y = torch.as_tensor(np.concatenate(ys))
+    policy = model.policy
+    optimiser = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    gen = torch.Generator().manual_seed(0)
+    losses = []
+    for _ in range(epochs):
+        order = torch.randperm(len(x), generator=gen)
+        total = 0.0
+        for k in range(0, len(x), batch_size):
+            idx = order[k : k + batch_size]
+            loss = -policy.get_distribution(x[idx]).log_prob(y[idx]).mean()
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += loss.item() * len(idx)
+        losses.append(total / len(x))
+    with torch.no_grad():
+        policy.log_std.clamp_(min=float(np.log(0.2)))
+    return {"policy": spec, "episodes": finished, "pairs": int(len(x)), "epochs": epochs, "envs": n,
+            "final_nll": losses[-1], "first_nll": losses[0], "seed_base": WARM_START_SEED_BASE,
+            "wall_s": time.perf_counter() - t0}  # fmt: skip
 
 
 def make_env(scenario: str, num_envs: int, reward: str, threads: int = 0, **kwargs: Any) -> Any:
@@ -285,6 +363,9 @@ def train(args: argparse.Namespace, argv: list[str] | None = None) -> dict[str, 
         pass
     model.set_logger(configure(str(out), formats))
 
+    cloned = warm_start(model, venv, args.warm_start, args.warm_start_episodes, args.warm_start_epochs) if args.warm_start else None
+    venv.seed(args.seed)
+
     curve: list[dict[str, float]] = []
     best = {"error": float("inf")}
 
@@ -319,7 +400,8 @@ def train(args: argparse.Namespace, argv: list[str] | None = None) -> dict[str, 
     if args.checkpoint_freq:
         callbacks.append(CheckpointCallback(max(1, args.checkpoint_freq // args.num_envs), str(out / "checkpoints"), "model"))
     progress = sys.stderr.isatty() if args.progress is None else args.progress
-    t0 = time.perf_counter()
+    # The warm start counts in the wall time (and against --max-wall-s).
+    t0 = time.perf_counter() - (cloned["wall_s"] if cloned else 0.0)
     model.learn(total_timesteps=args.total_timesteps, callback=CallbackList(callbacks), progress_bar=progress)
     wall = time.perf_counter() - t0
     model.save(out / "model.zip")
@@ -348,6 +430,7 @@ def train(args: argparse.Namespace, argv: list[str] | None = None) -> dict[str, 
             "stopped_by_wall_cap": bool(model.num_timesteps < args.total_timesteps),
         },
         "wall_s": wall,
+        "warm_start": cloned,
         "eval_seeds": eval_seeds,
         "eval_curve": curve,
         "final_eval_mission_mean_error": final,
