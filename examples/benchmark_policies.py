@@ -452,15 +452,31 @@ def family(name: str) -> str:
 PER_FAMILY = {"planner": 2, "fixed": 1, "table": 2, "eig": 1, "random": 1, "agent": 2, "oracle": 1}
 
 
-def plot_rows(res: dict[str, Any]) -> list[str]:
-    """The rows a panel draws: the best few of each family (``PER_FAMILY``)."""
+def plot_rows(res: dict[str, Any], head: dict[str, Any] | None = None) -> list[str]:
+    """The rows a panel draws: the strongest classical row and the selected agent (from the
+    scenario's headline), then the best few of each family (``PER_FAMILY``), one row per
+    trained run (its final model or its best checkpoint, whichever scores better)."""
+    must = [r["name"] for r in ((head or {}).get("strongest_classical"), (head or {}).get("selected_agent")) if r]
     by: dict[str, list[str]] = {}
-    for name in sorted(res, key=lambda k: float(np.mean(res[k]["mean_error"]))):
+    runs = set()
+    for name in must + sorted(res, key=lambda k: float(np.mean(res[k]["mean_error"]))):
+        run = name.partition(":")[2] if family(name) == "agent" else name
+        if run in runs:
+            continue
+        runs.add(run)
         by.setdefault(family(name), []).append(name)
-    return [n for fam, names in by.items() for n in names[: PER_FAMILY.get(fam, 1)]]
+    return [n for fam, names in by.items() for n in names[: max(PER_FAMILY.get(fam, 1), sum(m in names for m in must))]]
 
 
-def plot(results: dict[str, dict[str, dict[str, Any]]], path: Path, select: bool = True) -> None:
+def colour_key(name: str) -> str:
+    """One colour per policy across the panels: ``ce:adaptive`` and ``ce:hard`` are one."""
+    kind = name.partition(":")[0]
+    return kind if kind in ("ce", "bayes") else name
+
+
+def plot(
+    results: dict[str, dict[str, dict[str, Any]]], path: Path, select: bool = True, headline: dict[str, Any] | None = None
+) -> None:
     """Error versus mission time, one panel per scenario: the best few rows per family
     (every row with ``select=False``), one colour per policy across the panels, the legend
     below the panels."""
@@ -469,10 +485,11 @@ def plot(results: dict[str, dict[str, dict[str, Any]]], path: Path, select: bool
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    drawn = {sc: (plot_rows(res) if select else list(res)) for sc, res in results.items()}
+    drawn = {sc: (plot_rows(res, (headline or {}).get(sc)) if select else list(res)) for sc, res in results.items()}
     names = sorted({n for rows in drawn.values() for n in rows}, key=lambda n: (family(n), n))
-    cmap = plt.get_cmap("tab20" if len(names) > 10 else "tab10")
-    colour = {n: cmap(i % cmap.N) for i, n in enumerate(names)}
+    keys = sorted({colour_key(n) for n in names}, key=lambda k: (family(k), k))
+    cmap = plt.get_cmap("tab20" if len(keys) > 10 else "tab10")
+    colour = {n: cmap(keys.index(colour_key(n)) % cmap.N) for n in names}
     style = {"agent": "-", "oracle": ":", "table": "-", "eig": "-."}
     fig, axes = plt.subplots(1, len(results), figsize=(5.5 * len(results), 4.6), squeeze=False)
     for ax, (scenario, res) in zip(axes[0], results.items()):
@@ -497,7 +514,7 @@ def plot(results: dict[str, dict[str, dict[str, Any]]], path: Path, select: bool
     order = [n for n in names if n in handles]
     fig.legend([handles[n] for n in order], order, loc="lower center", ncol=min(4, len(order)), fontsize=8, frameon=False)
     rows = (len(order) + 3) // 4
-    fig.tight_layout(rect=(0, 0.06 * rows, 1, 1))
+    fig.tight_layout(rect=(0, 0.012 + 0.042 * rows, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
 
@@ -545,9 +562,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.replot:
         doc = json.loads(Path(args.replot).read_text())
         keep = dict(item.split("=", 1) for item in args.rows.split(";") if item)
-        scenarios = [k for k in keep] or [k for k in doc if k not in ("summary", "versus", "meta")]
+        scenarios = [k for k in keep] or list(doc["summary"])
         rows = {sc: {k: doc[sc][k] for k in (split_policies(keep[sc]) if sc in keep else doc[sc])} for sc in scenarios}
-        plot(rows, Path(args.out), select=not keep)
+        plot(rows, Path(args.out), select=not keep, headline=doc.get("headline"))
         return 0
     seeds = list(range(args.seed_base, args.seed_base + args.seeds))
     for item in args.oracle:
@@ -615,7 +632,7 @@ def main(argv: list[str] | None = None) -> int:
         summary_path.write_text(json.dumps({**headline, "meta": meta}, indent=1) + "\n")
     text = "\n\n".join(md)
     out.with_suffix(".md").write_text(text + "\n")
-    plot(results, out.with_suffix(".png"))
+    plot(results, out.with_suffix(".png"), headline=headline)
     print(text)
     print(f"\nwrote {out}, {out.with_suffix('.md')}, {out.with_suffix('.png')} in {time.perf_counter() - started:.0f} s")
     return 0

@@ -112,7 +112,7 @@ def side_by_side(path: str, scenario: str, seed: int) -> None:
     best, agent_row = head["strongest_classical"], head.get("selected_agent")
     rows = [("planner", None), (best["name"], best)] + ([(agent_row["name"], agent_row)] if agent_row else [])
     print(f"\n{scenario} scenario ({env_id}), seed {seed}: the planner, the strongest classical policy and the selected agent")
-    print(f"{'policy':>22}  " + "  ".join(f"{50 * (k + 1):>6}" for k in range(8)) + "   (error after each 50 s decision; benchmark: 50 held-out seeds)")
+    print(f"{'policy':>28}  " + "  ".join(f"{50 * (k + 1):>6}" for k in range(8)) + "   (error after each 50 s decision; benchmark: 50 held-out seeds)")
     for name, row in rows:
         kwargs: dict = {}
         if name.startswith("agent"):
@@ -129,7 +129,7 @@ def side_by_side(path: str, scenario: str, seed: int) -> None:
             obs, _, terminated, _, info = env.step(action)
             errors.append(info["estimate_error"])
         bench = f", benchmark {row['mission_mean']:.4f} [{row['ci'][0]:.4f}, {row['ci'][1]:.4f}]" if row else ""
-        print(f"{name:>22}  " + "  ".join(f"{e:6.3f}" for e in errors) + f"   mission-mean {np.mean(errors):.3f}{bench}")
+        print(f"{name:>28}  " + "  ".join(f"{e:6.3f}" for e in errors) + f"   mission-mean {np.mean(errors):.3f}{bench}")
         env.close()
 
 

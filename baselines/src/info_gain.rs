@@ -57,7 +57,7 @@ pub struct InfoGainConfig {
     /// and K = 8 / 16 / 24 pick the choice of the 6 × 48-draw mean in 36 / 42 / 46 of 54
     /// estimates. K = 48 took 0.62–0.69 s per decision there, but 1.0 s per decision in the
     /// benchmark (`make study`, 50-env batches; 1.1 s on `hard`), at the 1 s budget of one
-    /// decision on 2 cores: K = 32 keeps a margin.
+    /// decision on 2 cores; K = 32 takes 630 ms there (675 ms on `hard`).
     pub draws: usize,
 }
 
