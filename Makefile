@@ -124,9 +124,10 @@ study: develop ## The benchmark: every classical policy, trained agent and (adap
 	$(CARGO) run $(PROFILE) --locked -p baselines --example scenario_study -- --scenario adaptive --seeds 2000000..$$((2000000 + $(STUDY_SEEDS))) --rho-grid 0:80:10 --radius-grid 5,10 --oracle-seeds 4 --no-planner --out out/scenario_study_adaptive_heldout.json
 	$(VPY) examples/benchmark_policies.py --scenarios $(SCENARIOS) --seeds $(STUDY_SEEDS) --agents-everywhere --oracle adaptive=out/scenario_study_adaptive_heldout.json --summary bench/benchmark_summary.json --out out/benchmark.json
 
-formation-tables: ## Rebuild the formation tables of the ce / bayes policies (baselines/tables/*.json, ~10 min)
+formation-tables: ## Rebuild the formation tables of the ce / bayes policies (baselines/tables/*.json, ~8 min)
 	$(CARGO) run $(PROFILE) --locked -p baselines --example formation_table -- --scenario adaptive
 	$(CARGO) run $(PROFILE) --locked -p baselines --example formation_table -- --scenario hard
+	$(CARGO) run $(PROFILE) --locked -p baselines --example formation_table -- --scenario random --radius-grid 5,10,20,40
 
 policy-study: ## The 20-seed paper-scenario policy study (Rust): out/policy_study.{json,md}
 	$(CARGO) run $(PROFILE) --locked -p baselines --example policy_study

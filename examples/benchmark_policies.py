@@ -344,6 +344,21 @@ def headline_of(scenario: str, results: dict[str, dict[str, Any]], vs: dict[str,
     return out
 
 
+def source_fingerprint() -> str:
+    """SHA-256 over the sources that decide a classical row's episodes (``env_core/src``,
+    ``baselines/src``, ``baselines/tables``) and the package version: ``--reuse`` takes rows
+    only from a run with the same fingerprint."""
+    import hashlib
+
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256(vortex_gym.__version__.encode())
+    for folder in ("env_core/src", "baselines/src", "baselines/tables"):
+        for f in sorted((root / folder).rglob("*")):
+            if f.is_file():
+                h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()
+
+
 def table_for(spec: str, scenario: str) -> bool:
     """Whether a ``ce`` / ``bayes`` row has its table (the scenario's, or the one named)."""
     return (spec.partition(":")[2] or scenario) in formation_tables()
@@ -577,8 +592,12 @@ def main(argv: list[str] | None = None) -> int:
         ORACLES[scenario] = study
     env_kwargs = json.loads(args.env_kwargs)
     reuse: dict[str, Any] = json.loads(Path(args.reuse).read_text()) if args.reuse else {}
-    if reuse and reuse.get("meta", {}).get("env_kwargs", {}) != env_kwargs:
-        raise SystemExit(f"--reuse {args.reuse}: written with other --env-kwargs")
+    if reuse:
+        meta = reuse.get("meta") or {}
+        if meta.get("env_kwargs") != env_kwargs:
+            raise SystemExit(f"--reuse {args.reuse}: written with other --env-kwargs (or without a record of them)")
+        if meta.get("source") != source_fingerprint():
+            raise SystemExit(f"--reuse {args.reuse}: written by other sources of env_core / baselines / their tables")
     results: dict[str, dict[str, Any]] = {}
     summaries: dict[str, Any] = {}
     comparisons: dict[str, Any] = {}
@@ -601,7 +620,7 @@ def main(argv: list[str] | None = None) -> int:
             name = row_name(spec, scenario)
             old = reuse.get(scenario, {}).get(name)
             if old is not None and is_classical(name) and old.get("seeds") == seeds:
-                res[name] = old  # the same code flies the same episodes: reused (--reuse)
+                res[name] = old  # the same sources fly the same episodes (checked): reused (--reuse)
             else:
                 res[name] = run_policy(scenario, spec, seeds, env_kwargs)
             if spec == "oracle":
@@ -623,7 +642,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"seeds": seeds, "validation_seeds": validation_seeds(args), "wall_s": time.perf_counter() - started,
-            "command": " ".join(sys.argv), "env_kwargs": env_kwargs}  # fmt: skip
+            "command": " ".join(sys.argv), "env_kwargs": env_kwargs, "source": source_fingerprint()}  # fmt: skip
     doc = {**results, "summary": summaries, "versus": comparisons, "headline": headline, "meta": meta}
     out.write_text(json.dumps(doc))
     if args.summary:

@@ -57,6 +57,10 @@ fn argmax(x: &[f64]) -> usize {
 
 fn main() {
     let args = Args::parse();
+    if args.streams < 2 || args.draws.is_empty() || args.decisions.is_empty() {
+        eprintln!("error: at least two --streams, one --draws and one --decisions value");
+        std::process::exit(2);
+    }
     let config = EnvConfig::named(&args.scenario).expect("a scenario");
     let policy = InformationGainPolicy::new(InfoGainConfig::default()).expect("default settings");
     let kmax = *args.draws.iter().max().expect("draws");

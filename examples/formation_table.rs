@@ -85,6 +85,9 @@ fn run(args: Args) -> Result<(), String> {
     if bins.contains(&0) || args.truths_per_cell < 2 {
         return Err("at least one bin per axis and two truths per cell".into());
     }
+    if args.rho_grid.0.len() * args.radius_grid.0.len() < 2 {
+        return Err("at least two candidate formations (--rho-grid × --radius-grid)".into());
+    }
     let axes: Vec<TableAxis> = [("r_max", r_max), ("v_max", v_max), ("mu", mu)]
         .iter()
         .zip(bins)

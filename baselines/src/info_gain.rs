@@ -25,7 +25,8 @@
 //!
 //! Cost per decision: `K × candidates` simulated segments of `T_opt / dt` filter updates
 //! (the defaults: 18 × 32 = 576 segments; `docs/benchmark.md` reports the wall time per
-//! decision the benchmark measured). The estimate's standard error falls like `1/√K` (`baselines/tests/info_gain.rs`).
+//! decision the benchmark measured). The estimate's standard error falls like `1/√K`
+//! (`baselines/tests/posterior_policies.rs`).
 
 use crate::posterior::{NodeSampler, decision_rng, moderate_node, posterior};
 use crate::table::argmin;

@@ -73,7 +73,8 @@ pub struct FormationTable {
     pub candidates: Vec<(f64, f64)>,
     /// Truths drawn per cell.
     pub truths_per_cell: usize,
-    /// The episode seeds the truths were flown on (a range, e.g. `0..8064`).
+    /// The episode seeds the truths were flown on (a range, e.g. `0..448`: one per truth, every
+    /// candidate flown on each).
     pub seeds: String,
     /// Mean mission-mean error, `[cell][candidate]`.
     pub mean_error: Vec<Vec<f64>>,

@@ -13,8 +13,16 @@ use env_core::env::AgentView;
 use env_core::{Error, Result};
 use std::sync::Arc;
 
-/// Checks that every candidate of `table` lies in the view's action bounds.
+/// Checks that the table has one axis per parameter of the estimate and that every
+/// candidate lies in the view's action bounds.
 fn check_bounds(table: &FormationTable, view: &AgentView<'_>, policy: &str) -> Result<()> {
+    if table.axes.len() != view.estimate.len() {
+        return Err(Error::config(
+            format!("{policy}.table.axes"),
+            format!("{} axes", table.axes.len()),
+            format!("one per parameter of the env's model ({})", view.estimate.len()),
+        ));
+    }
     let ([rl, rh], [al, ah]) = (view.action.rho, view.action.radius);
     for (j, &(rho, radius)) in table.candidates.iter().enumerate() {
         if !(rl <= rho && rho <= rh && al <= radius && radius <= ah) {
@@ -41,14 +49,15 @@ pub struct CertaintyEquivalentPolicy {
 }
 
 impl CertaintyEquivalentPolicy {
-    /// The policy on `table`.
-    pub fn new(table: FormationTable) -> Self {
-        Self { table: Arc::new(table) }
+    /// The policy on `table`, validated ([`FormationTable::validate`]).
+    pub fn new(table: FormationTable) -> Result<Self> {
+        table.validate()?;
+        Ok(Self { table: Arc::new(table) })
     }
 
     /// The policy on the shipped table of `scenario`.
     pub fn named(scenario: &str) -> Result<Self> {
-        Ok(Self::new(FormationTable::named(scenario)?))
+        Self::new(FormationTable::named(scenario)?)
     }
 
     /// The table.
@@ -88,18 +97,20 @@ pub struct BayesTablePolicy {
 }
 
 impl BayesTablePolicy {
-    /// The policy on `table`.
-    pub fn new(table: FormationTable) -> Self {
-        Self { table: Arc::new(table) }
+    /// The policy on `table`, validated ([`FormationTable::validate`]).
+    pub fn new(table: FormationTable) -> Result<Self> {
+        table.validate()?;
+        Ok(Self { table: Arc::new(table) })
     }
 
     /// The policy on the shipped table of `scenario`.
     pub fn named(scenario: &str) -> Result<Self> {
-        Ok(Self::new(FormationTable::named(scenario)?))
+        Self::new(FormationTable::named(scenario)?)
     }
 
     /// The posterior-expected error of every candidate at `view`.
     pub fn expected_errors(&self, view: &AgentView<'_>) -> Result<Vec<f64>> {
+        check_bounds(&self.table, view, "bayes")?;
         let filter = crate::posterior::posterior(view, "bayes")?;
         let masses = self.table.cell_masses(filter)?;
         Ok(self.table.expected_error(&masses))

@@ -69,6 +69,12 @@ fn a_malformed_table_names_the_field() {
     assert!(e.contains("table.axes[0].edges"), "{e}");
     let text = FormationTable::named("adaptive").unwrap().to_json().replacen('{', "{\"extra\": 1,", 1);
     assert!(FormationTable::from_json(&text).is_err(), "unknown fields are refused");
+    // A table built by hand is validated by the policies too (no panic in the cell lookup).
+    let mut t = FormationTable::named("adaptive").unwrap();
+    t.axes[1].edges = vec![0.5];
+    let e = CertaintyEquivalentPolicy::new(t.clone()).unwrap_err().to_string();
+    assert!(e.contains("table.axes[1].edges"), "{e}");
+    assert!(BayesTablePolicy::new(t).is_err());
 }
 
 #[test]

@@ -115,3 +115,12 @@ def test_benchmark_flies_the_posterior_policies_selects_an_agent_and_writes_the_
     assert head["selected_agent"]["validation"]["seeds"] == "1500000..1500002"
     assert "selected agent (validation seeds 1500000..1500002)" in run.stderr
     assert "(selected)" in out.with_suffix(".md").read_text()
+    # --reuse takes the classical rows of a run with the same sources and env kwargs...
+    again = tmp_path / "again.json"
+    fast = cmd[: cmd.index("--out")] + ["--reuse", str(out), "--validation-seeds", "0", "--out", str(again)]
+    subprocess.run(fast, check=True, capture_output=True, text=True, timeout=600)
+    assert json.loads(again.read_text())["adaptive"]["eig:2"] == rows["eig:2"]
+    # ...and refuses one written with other env kwargs.
+    other = [x if x != json.dumps(cheap(10.0, 30.0, n=10)) else json.dumps(cheap(10.0, 30.0, n=8)) for x in fast]
+    bad = subprocess.run(other, capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "other --env-kwargs" in bad.stderr

@@ -26,8 +26,9 @@ pub struct AgentView<'a> {
     /// A key of the episode: a hash of the env's random stream as it was when the episode's
     /// draws began ([`Env::episode_key`](super::Env::episode_key)). It is the same for the
     /// same episode in-process, in a batch and through the server (autoresets included, as
-    /// they continue each env's stream), and differs between episodes; stochastic policies
-    /// derive their draws from it and [`AgentView::decision`], so they need no state of
+    /// they continue each env's stream), and differs between episodes of different streams
+    /// (two resets with the same seed share it, whatever their `ResetOptions`); stochastic
+    /// policies derive their draws from it and [`AgentView::decision`], so they need no state of
     /// their own to reproduce. 0 for a view written by hand.
     pub episode_key: u64,
     /// Vehicle states.

@@ -150,7 +150,9 @@ class BaselinePolicy:
             if obs.shape != (n, d):
                 raise _core.VortexGymError(f"invalid `observation`: shape {obs.shape}: allowed ({n}, {d})")
             # The servers plan on each env's last observation, which is `observation`.
-            return self._remote.plan(self.spec, timeout=max(self._remote.timeout, 60.0)).astype(np.float32), None
+            # A server plans its envs one after another: eig takes up to ~1 s per env.
+            timeout = max(self._remote.timeout, 60.0, 1.5 * n)
+            return self._remote.plan(self.spec, timeout=timeout).astype(np.float32), None
         d = self._core.obs_dim
         if isinstance(self._core, _core.Env):
             if obs.shape == (1, d):
@@ -248,7 +250,8 @@ class CertaintyEquivalentPolicy(BaselinePolicy):
     """Certainty equivalence on a formation table: at every decision, the best fixed
     formation of the table cell that holds the current MAP.
 
-    ``table`` names a shipped table (:func:`formation_tables`: ``"adaptive"``, ``"hard"``),
+    ``table`` names a shipped table (:func:`formation_tables`: ``"adaptive"``, ``"hard"``,
+    ``"random"``),
     built offline by ``examples/formation_table.rs`` on seeds disjoint from the benchmark's:
     per cell of the scenario's truth box, the mission-mean error of every candidate formation
     flown for a whole mission. Reading those whole-mission optima mid-mission is the
