@@ -31,8 +31,11 @@ use serde::{Deserialize, Serialize};
 pub const TABLE_VERSION: u32 = 1;
 
 /// The tables shipped with the crate: `(scenario, JSON text)`.
-const SHIPPED: &[(&str, &str)] =
-    &[("adaptive", include_str!("../tables/adaptive.json")), ("hard", include_str!("../tables/hard.json"))];
+const SHIPPED: &[(&str, &str)] = &[
+    ("adaptive", include_str!("../tables/adaptive.json")),
+    ("hard", include_str!("../tables/hard.json")),
+    ("random", include_str!("../tables/random.json")),
+];
 
 /// One axis of the cells: a parameter's name and its bin edges.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -37,7 +37,7 @@ fn stepped(config: EnvConfig, seed: u64) -> (Env, Vec<f32>) {
 
 #[test]
 fn shipped_tables_round_trip_through_their_file_format() {
-    assert!(FormationTable::shipped().contains(&"adaptive"));
+    assert_eq!(FormationTable::shipped(), ["adaptive", "hard", "random"]);
     for name in FormationTable::shipped() {
         let table = FormationTable::named(name).unwrap();
         assert_eq!(table.scenario, name);

@@ -106,7 +106,7 @@ def test_posterior_policies_run_through_evaluate_policy_and_validate_their_setti
         formation_tables,
     )
 
-    assert {"adaptive", "hard"} <= set(formation_tables())
+    assert formation_tables() == ["adaptive", "hard", "random"]
     kw = cheap(10.0, 20.0, n=8)
     venv = VecMonitor(VortexVecEnv(num_envs=2, scenario="adaptive", **kw))
     makers = {
