@@ -120,16 +120,7 @@ impl InformationGainPolicy {
         let n = view.states.len();
         view.control.validate(n).map_err(|e| e.in_field("control"))?;
         let candidates = self.config.candidates();
-        let ([rl, rh], [al, ah]) = (view.action.rho, view.action.radius);
-        for (j, &(rho, radius)) in candidates.iter().enumerate() {
-            if !(rl <= rho && rho <= rh && al <= radius && radius <= ah) {
-                return Err(Error::config(
-                    format!("eig.candidates[{j}]"),
-                    format!("({rho}, {radius})"),
-                    format!("rho in [{rl}, {rh}] and radius in [{al}, {ah}] (the env's action bounds)"),
-                ));
-            }
-        }
+        crate::posterior::check_candidates("eig", &candidates, view)?;
         let sampler = NodeSampler::new(filter);
         let futures: Vec<(Vec<f64>, u64)> = (0..draws)
             .map(|_| {

@@ -25,6 +25,22 @@ pub fn posterior<'a>(view: &AgentView<'a>, policy: &str) -> Result<&'a GridFilte
     })
 }
 
+/// Checks that every candidate formation `(ρ, R)` lies in the view's action bounds; the
+/// error names `{policy}.candidates[j]`.
+pub fn check_candidates(policy: &str, candidates: &[(f64, f64)], view: &AgentView<'_>) -> Result<()> {
+    let ([rl, rh], [al, ah]) = (view.action.rho, view.action.radius);
+    for (j, &(rho, radius)) in candidates.iter().enumerate() {
+        if !(rl <= rho && rho <= rh && al <= radius && radius <= ah) {
+            return Err(Error::config(
+                format!("{policy}.candidates[{j}]"),
+                format!("({rho}, {radius})"),
+                format!("rho in [{rl}, {rh}] and radius in [{al}, {ah}] (the env's action bounds)"),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The random stream of the decision `view.decision` of the episode `view.episode_key`,
 /// for the policy identified by `salt` (module docs).
 pub fn decision_rng(view: &AgentView<'_>, salt: u64) -> Rng {

@@ -23,17 +23,7 @@ fn check_bounds(table: &FormationTable, view: &AgentView<'_>, policy: &str) -> R
             format!("one per parameter of the env's model ({})", view.estimate.len()),
         ));
     }
-    let ([rl, rh], [al, ah]) = (view.action.rho, view.action.radius);
-    for (j, &(rho, radius)) in table.candidates.iter().enumerate() {
-        if !(rl <= rho && rho <= rh && al <= radius && radius <= ah) {
-            return Err(Error::config(
-                format!("{policy}.candidates[{j}]"),
-                format!("({rho}, {radius})"),
-                format!("rho in [{rl}, {rh}] and radius in [{al}, {ah}] (the env's action bounds)"),
-            ));
-        }
-    }
-    Ok(())
+    crate::posterior::check_candidates(policy, &table.candidates, view)
 }
 
 /// Certainty-equivalent formation policy: the best fixed formation of the cell that holds
